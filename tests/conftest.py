@@ -1,0 +1,21 @@
+"""Shared test fixtures. Tests that need ../shared (CI-only reference data) skip without it."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("DEEPSIGHT_SHARED", ROOT.parent / "shared"))
+
+os.environ.setdefault("WANDB_MODE", "disabled")
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared, or a skip that says why it is absent."""
+    p = SHARED.joinpath(*parts)
+    if not p.exists():
+        pytest.skip(f"{p} is absent: the shared reference data exists only on the developers' and CI machines")
+    return p
