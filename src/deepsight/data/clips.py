@@ -1,0 +1,127 @@
+"""Read clips in the Bench2Drive layout (embedded world or a downloaded Bench2Drive set).
+
+One reader for both: the embedded world writes Bench2Drive's own layout
+(docs/data_format.md). A folder that is not a complete clip is never silently ignored:
+`find_clips` returns it among `rejected` with the reason, and callers report the count.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+CAMERAS = ("front", "front_left", "front_right", "back", "back_left", "back_right")
+
+
+class ClipError(ValueError):
+    """A clip that cannot be read; the message names the clip and the file."""
+
+
+@lru_cache(maxsize=4096)
+def _read_anno(path: str) -> dict[str, Any]:
+    try:
+        with gzip.open(path, "rt") as f:
+            return json.load(f)
+    except (OSError, ValueError, EOFError) as e:
+        raise ClipError(f"{path}: unreadable annotation ({e})") from e
+
+
+@dataclass
+class Clip:
+    """One clip folder: its frames, annotations and images."""
+
+    path: Path
+    frames: int
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    def anno(self, frame: int) -> dict[str, Any]:
+        self._check(frame)
+        return _read_anno(str(self.path / "anno" / f"{frame:05d}.json.gz"))
+
+    def image_path(self, camera: str, frame: int) -> Path:
+        """`camera` is a folder name under camera/: rgb_front, rgb_top_down, bev_semantic, ..."""
+        self._check(frame)
+        ext = ".png" if camera == "bev_semantic" else ".jpg"
+        return self.path / "camera" / camera / f"{frame:05d}{ext}"
+
+    def image(self, camera: str, frame: int) -> np.ndarray:
+        """RGB uint8 [H, W, 3] (or [H, W] class ids for bev_semantic)."""
+        p = self.image_path(camera, frame)
+        flag = cv2.IMREAD_UNCHANGED if camera == "bev_semantic" else cv2.IMREAD_COLOR
+        img = cv2.imread(str(p), flag)
+        if img is None:
+            raise ClipError(f"{p}: missing or unreadable image")
+        return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def fingerprint(self) -> str:
+        """Changes when the clip's frames change (count and annotation sizes/mtimes)."""
+        first, last = (self.path / "anno" / f"{i:05d}.json.gz" for i in (0, self.frames - 1))
+        parts = [self.name, str(self.frames)] + [f"{p.stat().st_size}:{p.stat().st_mtime_ns}" for p in (first, last)]
+        return "|".join(parts)
+
+    def _check(self, frame: int) -> None:
+        if not 0 <= frame < self.frames:
+            raise ClipError(f"{self.path}: frame {frame} out of range (clip has {self.frames} frames)")
+
+
+@dataclass
+class ClipScan:
+    clips: list[Clip]
+    rejected: list[tuple[Path, str]]  # (folder, reason): reported, never silently dropped
+
+
+def open_clip(path: Path, cameras: tuple[str, ...] = ()) -> Clip:
+    """Open one clip, checking that annotations are numbered without gaps and that each
+    requested camera folder has one image per frame."""
+    path = Path(path)
+    anno = path / "anno"
+    if not anno.is_dir():
+        raise ClipError(f"{path}: no anno/ folder (not a Bench2Drive clip)")
+    names = sorted(p.name for p in anno.glob("*.json.gz"))
+    if not names:
+        raise ClipError(f"{path}: anno/ holds no *.json.gz frames")
+    expected = [f"{i:05d}.json.gz" for i in range(len(names))]
+    if names != expected:
+        gap = next(e for n, e in zip(names, expected, strict=False) if n != e)
+        raise ClipError(f"{path}: annotation frames are not numbered without gaps (first missing: {gap})")
+    for cam in cameras:
+        d = path / "camera" / cam
+        n = len(list(d.glob("*.png" if cam == "bev_semantic" else "*.jpg"))) if d.is_dir() else 0
+        if n != len(names):
+            raise ClipError(f"{d}: {n} images for {len(names)} annotation frames")
+    meta: dict[str, Any] = {}
+    if (path / "meta.json").is_file():
+        try:
+            meta = json.loads((path / "meta.json").read_text())
+        except ValueError as e:
+            raise ClipError(f"{path / 'meta.json'}: malformed JSON ({e})") from e
+    return Clip(path, len(names), meta)
+
+
+def find_clips(root: Path, cameras: tuple[str, ...] = ()) -> ClipScan:
+    """Every clip folder directly under `root`. Folders being written (names starting
+    with '.' or ending in '.tmp') and broken clips are returned in `rejected`."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ClipError(f"{root}: no such clips folder")
+    clips, rejected = [], []
+    for d in sorted(p for p in root.iterdir() if p.is_dir()):
+        if d.name.startswith(".") or d.name.endswith(".tmp"):
+            rejected.append((d, "incomplete (being written or interrupted)"))
+            continue
+        try:
+            clips.append(open_clip(d, cameras))
+        except ClipError as e:
+            rejected.append((d, str(e)))
+    return ClipScan(clips, rejected)

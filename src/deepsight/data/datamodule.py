@@ -1,0 +1,105 @@
+"""The LightningDataModule: clips -> train/val samples -> model batches."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import lightning as L
+from torch.utils.data import DataLoader, Dataset
+
+from deepsight.data.clips import Clip
+from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
+
+
+def scenario_of(clip: Clip) -> str:
+    """The clip's scenario type (meta.json, else the Bench2Drive folder name)."""
+    if clip.meta.get("scenario"):
+        return str(clip.meta["scenario"])
+    m = re.match(r"^(.+?)_[A-Za-z0-9]+_Route\d+_Weather\d+$", clip.name)
+    return m.group(1) if m else clip.name
+
+
+def split_clips(clips: Sequence[Clip], val_fraction: float) -> tuple[list[int], list[int]]:
+    """Deterministic split by clip (never by frame: neighbouring frames are near copies),
+    stratified by scenario type so validation sees every type that has 2+ clips."""
+    by_type: dict[str, list[int]] = {}
+    for i, c in enumerate(clips):
+        by_type.setdefault(scenario_of(c), []).append(i)
+    train, val = [], []
+    for idx in by_type.values():
+        idx = sorted(idx, key=lambda i: hashlib.sha1(clips[i].name.encode()).hexdigest())
+        n_val = round(len(idx) * val_fraction) if len(idx) > 1 else 0
+        n_val = max(n_val, 1) if len(idx) > 1 and val_fraction > 0 else n_val
+        val += idx[:n_val]
+        train += idx[n_val:]
+    if not val and val_fraction > 0 and len(train) > 1:
+        val.append(train.pop())
+    return sorted(train), sorted(val)
+
+
+class SampleDataset(Dataset):
+    def __init__(self, keys: Sequence[SampleKey], builder: SampleBuilder):
+        self.keys, self.builder = list(keys), builder
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        return self.builder(self.keys[i])
+
+
+class DeepSightDataModule(L.LightningDataModule):
+    """Indexes samples of the given clips and serves them through `collate`.
+
+    `keep` filters sample keys (e.g. frames whose CoT annotation was rejected); how many it
+    removed is in `self.dropped` and is reported by the training script.
+    """
+
+    def __init__(
+        self,
+        clips: Sequence[Clip],
+        builder: SampleBuilder,
+        collate: Callable[[list[dict]], Any],
+        batch_size: int = 8,
+        val_batch_size: int | None = None,
+        val_fraction: float = 0.1,
+        stride: int = 1,
+        num_workers: int = 0,
+        keep: Callable[[Clip, int], bool] | None = None,
+        max_val_samples: int | None = None,
+    ):
+        super().__init__()
+        self.clips, self.builder, self.collate = list(clips), builder, collate
+        self.batch_size, self.val_batch_size = batch_size, val_batch_size or batch_size
+        self.num_workers = num_workers
+        train_c, val_c = split_clips(self.clips, val_fraction)
+        keys = index_samples(self.clips, stride=stride)
+        self.dropped = 0
+        if keep is not None:
+            kept = [k for k in keys if keep(self.clips[k.clip], k.frame)]
+            self.dropped, keys = len(keys) - len(kept), kept
+        train_set, val_set = set(train_c), set(val_c)
+        self.train_keys = [k for k in keys if k.clip in train_set]
+        self.val_keys = [k for k in keys if k.clip in val_set]
+        if max_val_samples and len(self.val_keys) > max_val_samples:
+            # evenly spaced, so every validation clip keeps some frames
+            step = len(self.val_keys) / max_val_samples
+            self.val_keys = [self.val_keys[int(i * step)] for i in range(max_val_samples)]
+        if not self.train_keys:
+            raise ValueError(f"no training samples from {len(self.clips)} clips (each needs > 40 frames)")
+
+    def all_keys(self) -> list[SampleKey]:
+        return self.train_keys + self.val_keys
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(SampleDataset(self.train_keys, self.builder), batch_size=self.batch_size,
+                          shuffle=True, collate_fn=self.collate, num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0, drop_last=len(self.train_keys) > self.batch_size)
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(SampleDataset(self.val_keys, self.builder), batch_size=self.val_batch_size,
+                          shuffle=False, collate_fn=self.collate, num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0)

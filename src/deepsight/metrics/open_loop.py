@@ -1,0 +1,28 @@
+"""Open-loop trajectory errors.
+
+Per-timestep L2 is the primitive; the two nuScenes conventions differ only in how they
+summarise it (reference/bench2drive.md): ST-P3/VAD report the mean over the first 2N
+waypoints at N s (cumulative), UniAD the value at the timestep itself. Always say which.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def l2_errors(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """Euclidean error per waypoint: pred, gt [N, T, 2] -> [N, T]."""
+    pred, gt = np.asarray(pred, dtype=np.float64), np.asarray(gt, dtype=np.float64)
+    if pred.shape != gt.shape:
+        raise ValueError(f"prediction shape {pred.shape} != ground truth shape {gt.shape}")
+    return np.linalg.norm(pred - gt, axis=-1)
+
+
+def l2_at(errors: np.ndarray, step: int, convention: str = "stp3") -> float:
+    """Mean L2 at waypoint `step` (1-based): `stp3` averages waypoints 1..step, `uniad`
+    takes waypoint `step` alone."""
+    if convention == "stp3":
+        return float(errors[:, :step].mean())
+    if convention == "uniad":
+        return float(errors[:, step - 1].mean())
+    raise ValueError(f"unknown L2 convention {convention!r} (stp3 | uniad)")
