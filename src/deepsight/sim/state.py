@@ -44,6 +44,13 @@ class Actor:
     state: str = ""
     siren: bool = False
     affects_ego: bool = False  # a light or sign that governs the ego's route
+    # Added by the world engine (defaults keep older readers working):
+    type_id: str = ""  # Bench2Drive/CARLA blueprint name, e.g. vehicle.lincoln.mkz_2020
+    lane_id: str = ""  # the lane the actor drives on (MapGeometry lane id), "" if none
+    accel: float = 0.0  # m/s^2 along yaw over the last step
+    # privileged: the path the actor intends to follow, [K, 2] world metres starting at its
+    # position (vehicles: their lanes ahead; walkers: their walk); None when it will not move
+    path: np.ndarray | None = None
 
     def corners(self) -> np.ndarray:
         """Footprint corners [4, 2] (front-left, front-right, rear-right, rear-left)."""
@@ -65,6 +72,8 @@ class Lane:
     right_marking: str = "dashed"
     kind: str = "driving"  # driving | shoulder | sidewalk
     on_route: bool = False
+    speed_limit: float = 0.0  # m/s (added by the world engine; 0 = unknown)
+    junction: bool = False  # a lane inside a junction box (or the box itself)
 
 
 @dataclass
@@ -97,6 +106,9 @@ class MapGeometry:
     stop_lines: list[StopLine] = field(default_factory=list)
     route: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # [M, 2] world metres
     town: str = "Embedded"
+    # Added by the world engine, one value per route point:
+    route_speed_limit: np.ndarray = field(default_factory=lambda: np.zeros(0))  # [M] m/s
+    route_command: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # [M] RoadOption ids
 
 
 @dataclass

@@ -1,0 +1,25 @@
+# Clip collection: python -m deepsight.sim.collect [routes=train] [out=...] [workers=2] [max_routes=N]
+# The expert drives every route of the set with all sensors; one Bench2Drive-layout clip
+# per route (<Scenario>_Embedded_Route<id>_Weather<w>), finished clips are skipped.
+defaults:
+  - paths: default
+  - routes: train
+  - sim: default
+  - sensors: default
+  - _self_
+
+out: ${paths.clips}     # the clips folder
+workers: 2              # processes (one route each at a time); 1 runs in this process
+max_routes: null        # the first N routes, taken round-robin over scenario types
+max_steps: null         # cap on steps per route (null: until the route ends)
+jpeg_quality: 85        # Bench2Drive stores q20 at 1600x900; at 140x84 that is mostly artefacts
+png_compression: 1      # bev_semantic PNGs (lossless at any level; 1 is fast)
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${paths.runs}/collect/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${paths.runs}/collect/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}

@@ -1,0 +1,114 @@
+"""Agents the closed-loop runner can drive: the protocol and the built-in ones.
+
+An agent says which sensor outputs it wants (`sensors`, names of
+`deepsight.sim.sensors.SensorSuite`; empty for privileged agents), is reset per route with
+the route and its static map, and maps each Observation to a Control or a Trajectory
+(which the world's follower turns into control). Model agents of later issues implement
+the same four members.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from deepsight.sim.routes import RouteSpec
+from deepsight.sim.scenarios.roads import RouteFrame
+from deepsight.sim.state import Control, MapGeometry, Observation, Trajectory
+
+
+@runtime_checkable
+class Agent(Protocol):
+    name: str
+    sensors: set[str]
+
+    def reset(self, route: RouteSpec, geometry: MapGeometry) -> None: ...
+
+    def act(self, obs: Observation) -> Control | Trajectory: ...
+
+
+class ExpertAgent:
+    """The privileged rule-based expert ("our Think2Drive"), see `deepsight.sim.expert`."""
+
+    name = "expert"
+
+    def __init__(self, **overrides):
+        from deepsight.sim.expert import Expert, ExpertConfig
+
+        self.sensors: set[str] = set()
+        self.expert = Expert(ExpertConfig.from_dict(overrides))
+
+    def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
+        self.expert.reset(route, geometry)
+
+    def act(self, obs: Observation) -> Trajectory:
+        return self.expert.plan(obs)
+
+    @property
+    def last_action(self) -> str:
+        return self.expert.last_action
+
+
+class ConstantSpeedAgent:
+    """Follows the route's centre line at a constant speed and never brakes for anything:
+    the baseline a real scenario must punish (collisions, red lights, stop signs)."""
+
+    name = "constant_speed"
+
+    def __init__(self, speed: float = 9.0, horizon: int = 4, dt: float = 0.5):
+        if speed <= 0:
+            raise ValueError(f"constant_speed: speed must be positive, got {speed}")
+        self.speed, self.horizon, self.dt = float(speed), int(horizon), float(dt)
+        self.sensors: set[str] = set()
+        self.frame: RouteFrame | None = None
+        self.s = 0.0
+
+    def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
+        self.frame = RouteFrame(geometry.route)
+        self.s = 0.0
+
+    def act(self, obs: Observation) -> Trajectory:
+        fr = self.frame
+        s, _, _ = fr.project(np.array([obs.ego.x, obs.ego.y]), self.s - 5.0, self.s + 40.0)
+        self.s = max(self.s, float(s[0]))
+        ahead = self.s + self.speed * self.dt * np.arange(1, self.horizon + 1)
+        pts = fr.poses(np.minimum(ahead, fr.length + 30.0), np.zeros(self.horizon))
+        return Trajectory(to_ego(pts, obs.ego.x, obs.ego.y, obs.ego.yaw), self.dt)
+
+
+class ScriptedAgent:
+    """Calls `policy(obs, step)` each step: a hook for tests and quick experiments."""
+
+    def __init__(self, policy: Callable[[Observation, int], Control | Trajectory], name: str = "scripted",
+                 sensors: set[str] | None = None):
+        self.policy = policy
+        self.name = name
+        self.sensors = set(sensors or ())
+        self.step = 0
+        self.route: RouteSpec | None = None
+        self.geometry: MapGeometry | None = None
+
+    def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
+        self.step = 0
+        self.route, self.geometry = route, geometry
+
+    def act(self, obs: Observation) -> Control | Trajectory:
+        out = self.policy(obs, self.step)
+        self.step += 1
+        return out
+
+
+def to_ego(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """World points [N, 2] -> ego frame (x forward, y right)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = np.asarray(points, float) - np.array([x, y])
+    return np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], axis=1)
+
+
+def to_world(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """Ego-frame points [N, 2] -> world."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    p = np.asarray(points, float)
+    return np.stack([x + p[:, 0] * c - p[:, 1] * s, y + p[:, 0] * s + p[:, 1] * c], axis=1)

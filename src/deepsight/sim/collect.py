@@ -1,0 +1,332 @@
+"""Collect training clips: the expert drives each route of a route set with all sensors.
+
+    python -m deepsight.sim.collect [routes=train] [out=data/clips/embedded] [workers=2] [max_routes=N]
+
+One clip per route, `<Scenario>_Embedded_Route<id>_Weather<w>`, in Bench2Drive's layout
+(`clip_writer`). Routes run in a process pool (`workers`); a finished clip is skipped and
+counted, so an interrupted collection resumes where it stopped. A route that fails is
+reported with its error (its unfinished clip is removed), never dropped silently. The
+summary (written / skipped / failed with reasons, frames, disk size, per scenario) is
+printed and written to `<out>/collect_summary.json`.
+
+From Python (e.g. training, when clips are missing): `collect(cfg_or_args)` with a
+composed `conf/collect.yaml`, a mapping of overrides (`{"routes": "train", "workers": 2}`)
+or a list of override strings, or `collect_clips(routes=..., out=..., workers=...)`; both
+return a `CollectSummary`.
+
+Frame t of a clip holds the observation at step t, the sensor images rendered from it,
+the expert's decision at t and the control the world applied in response (the world
+reports it in the next observation's `dynamics`); the terminal observation, which no
+action follows, is not written.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import sys
+import time
+import traceback
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from deepsight.sim.clip_writer import ClipInfo, ClipWriter, clip_name, is_complete
+from deepsight.sim.sensors import SensorConfig, SensorSuite
+from deepsight.sim.state import Control
+from deepsight.sim.weather import make_weather
+
+CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
+SUMMARY_FILE = "collect_summary.json"
+
+
+@dataclass
+class RouteTask:
+    """Everything a worker needs for one route (plain data: it crosses processes)."""
+
+    route: Any  # deepsight.sim.routes.RouteSpec
+    out: str
+    world: dict
+    sensors: dict
+    jpeg_quality: int = 85
+    png_compression: int = 1
+    max_steps: int | None = None
+
+
+@dataclass
+class RouteResult:
+    route_id: int
+    scenario: str
+    name: str
+    status: str  # written | skipped | failed
+    frames: int = 0
+    bytes: int = 0
+    seconds: float = 0.0
+    error: str = ""
+    expert_status: str = ""  # the expert's Bench2Drive status on the route ("" if not finished)
+    expert_success: bool | None = None
+
+
+@dataclass
+class CollectSummary:
+    """What a collection did; `failed` lists every failed route with its error."""
+
+    out: str
+    routes: int
+    written: int
+    skipped: int
+    failed: list[dict[str, Any]]
+    frames_written: int
+    frames_skipped: int
+    bytes_written: int
+    bytes_total: int  # every clip of this route set in `out`
+    seconds: float
+    per_scenario: dict[str, dict[str, int]]
+    expert_not_clean: list[str] = field(default_factory=list)  # clips whose expert run was no success
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def dir_bytes(path: Path) -> int:
+    return sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
+
+
+# ---------------------------------------------------------------- one route
+
+
+def collect_route(task: RouteTask) -> RouteResult:
+    """Drive one route with the expert and write its clip (runs in a worker process)."""
+    from deepsight.metrics.bench2drive import is_success
+    from deepsight.sim.agents import ExpertAgent
+    from deepsight.sim.world import World, WorldConfig
+
+    r = task.route
+    name = clip_name(r.scenario, r.id, r.weather, r.town)
+    res = RouteResult(r.id, r.scenario, name, "failed")
+    t0 = time.perf_counter()
+    try:
+        world = World(WorldConfig.from_dict(task.world))
+        suite = SensorSuite(SensorConfig.from_dict(task.sensors))
+        agent = ExpertAgent()
+        obs = world.reset(r)
+        agent.reset(r, world.geometry)
+        weather = make_weather(r.weather)  # the look the world gives this route
+        suite.reset(world.geometry, weather)
+        info = ClipInfo(r.scenario, r.id, r.seed, r.weather, r.town)
+        with ClipWriter(task.out, info, suite.calibration(), suite.cfg, weather,
+                        task.jpeg_quality, task.png_compression) as writer:
+            while not world.done and (task.max_steps is None or writer.frames < task.max_steps):
+                action = agent.act(obs)
+                decision = agent.last_action
+                images = suite.render(obs.snapshot, suite.names)
+                nxt = world.step(action)
+                d = nxt.dynamics  # the control the world applied in response to `obs`
+                writer.add(obs, images, Control(d.throttle, d.steer, d.brake), decision)
+                obs = nxt
+            extra: dict[str, Any] = {"truncated": not world.done}
+            if world.done:
+                record = world.record()
+                extra["record"] = record
+                res.expert_status = str(record.get("status", ""))
+                res.expert_success = bool(is_success(record))
+            path = writer.finish(extra)
+        res.status, res.frames, res.bytes = "written", writer.frames, dir_bytes(path)
+    except Exception as e:  # reported in the summary with its error, never dropped
+        tb = traceback.extract_tb(e.__traceback__)
+        at = f" (at {Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+        res.error = f"{type(e).__name__}: {e}{at}"
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+# ---------------------------------------------------------------- configuration
+
+
+def _overrides(mapping: Mapping[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for k, v in mapping.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out += _overrides(v, key + ".")
+        elif v is None:
+            out.append(f"{key}=null")
+        elif isinstance(v, Sequence) and not isinstance(v, str):
+            out.append(f"{key}=[{','.join(str(x) for x in v)}]")
+        else:
+            out.append(f"{key}={v}")
+    return out
+
+
+def compose_config(overrides: Sequence[str] = ()) -> Any:
+    """`conf/collect.yaml` with Hydra overrides (inside a running Hydra app too)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if not (CONF_DIR / "collect.yaml").is_file():
+        raise FileNotFoundError(f"{CONF_DIR / 'collect.yaml'}: the collect config is missing")
+    if GlobalHydra.instance().is_initialized():
+        return compose("collect", overrides=list(overrides))
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        return compose("collect", overrides=list(overrides))
+
+
+def _as_config(cfg_or_args: Any) -> Any:
+    from omegaconf import DictConfig
+
+    if isinstance(cfg_or_args, DictConfig) and all(k in cfg_or_args for k in ("out", "sim", "sensors", "routes")):
+        return cfg_or_args
+    if cfg_or_args is None:
+        return compose_config()
+    if isinstance(cfg_or_args, Mapping):
+        return compose_config(_overrides(cfg_or_args))
+    if isinstance(cfg_or_args, Sequence) and not isinstance(cfg_or_args, str):
+        return compose_config([str(a) for a in cfg_or_args])
+    raise TypeError(f"collect() takes a collect config, a mapping of overrides or override strings, "
+                    f"not {type(cfg_or_args).__name__}")
+
+
+def _round_robin(routes: list) -> list:
+    """Interleave scenario types (stable within a type), so the first N cover N types."""
+    by_type: dict[str, list] = {}
+    for r in routes:
+        by_type.setdefault(r.scenario, []).append(r)
+    out, queues = [], list(by_type.values())
+    while any(queues):
+        for q in queues:
+            if q:
+                out.append(q.pop(0))
+    return out
+
+
+# ---------------------------------------------------------------- the collection
+
+
+def collect(cfg_or_args: Any = None) -> CollectSummary:
+    """Collect the clips of a route set (see the module docstring)."""
+    from omegaconf import OmegaConf
+
+    from deepsight.sim.routes import load_routes
+
+    cfg = _as_config(cfg_or_args)
+    routes = _round_robin(load_routes(cfg.routes))
+    if cfg.max_routes is not None:
+        if int(cfg.max_routes) < 1:
+            raise ValueError(f"max_routes must be >= 1, got {cfg.max_routes}")
+        routes = routes[: int(cfg.max_routes)]
+    workers = int(cfg.workers)
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    out = Path(str(cfg.out))
+    out.mkdir(parents=True, exist_ok=True)
+    world_cfg = OmegaConf.to_container(cfg.sim, resolve=True)
+    sensor_cfg = OmegaConf.to_container(cfg.sensors, resolve=True)
+    SensorConfig.from_dict(sensor_cfg)  # fail on a bad sensor config before any worker starts
+    t0 = time.perf_counter()
+    results: list[RouteResult] = []
+    todo: list[RouteTask] = []
+    for r in routes:
+        name = clip_name(r.scenario, r.id, r.weather, r.town)
+        if is_complete(out / name):
+            meta = json.loads((out / name / "meta.json").read_text())
+            results.append(RouteResult(r.id, r.scenario, name, "skipped", int(meta["frames"]), dir_bytes(out / name)))
+        else:
+            todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),
+                                  int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps)))
+    bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
+    if workers == 1 or len(todo) <= 1:
+        for task in todo:
+            results.append(collect_route(task))
+            _tick(bar, results)
+    else:
+        # spawn: safe when the caller (e.g. a training process) already runs threads
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+            futures = {pool.submit(collect_route, task): task for task in todo}
+            for fut in as_completed(futures):
+                task = futures[fut]
+                try:
+                    results.append(fut.result())
+                except BrokenProcessPool as e:  # a worker died (killed, out of memory)
+                    r = task.route
+                    results.append(RouteResult(r.id, r.scenario, clip_name(r.scenario, r.id, r.weather, r.town),
+                                               "failed", error=f"worker process died: {e}"))
+                _tick(bar, results)
+    bar.close()
+    summary = summarise(results, out, time.perf_counter() - t0)
+    (out / SUMMARY_FILE).write_text(json.dumps(summary.to_dict(), indent=1))
+    print(format_summary(summary))
+    return summary
+
+
+def collect_clips(**overrides: Any) -> CollectSummary:
+    """`collect` with keyword overrides, e.g. `collect_clips(routes="train", out=path, workers=2)`."""
+    return collect(overrides)
+
+
+def _tick(bar: tqdm, results: list[RouteResult]) -> None:
+    n = {s: sum(r.status == s for r in results) for s in ("written", "failed")}
+    bar.set_postfix(written=n["written"], failed=n["failed"], frames=sum(r.frames for r in results), refresh=False)
+    bar.update(1)
+
+
+def summarise(results: list[RouteResult], out: Path, seconds: float) -> CollectSummary:
+    per: dict[str, dict[str, int]] = {}
+    for r in sorted(results, key=lambda r: r.scenario):
+        p = per.setdefault(r.scenario, {"written": 0, "skipped": 0, "failed": 0, "frames": 0})
+        p[r.status] += 1
+        p["frames"] += r.frames
+    return CollectSummary(
+        out=str(out), routes=len(results),
+        written=sum(r.status == "written" for r in results),
+        skipped=sum(r.status == "skipped" for r in results),
+        failed=[{"route_id": r.route_id, "clip": r.name, "error": r.error} for r in results if r.status == "failed"],
+        frames_written=sum(r.frames for r in results if r.status == "written"),
+        frames_skipped=sum(r.frames for r in results if r.status == "skipped"),
+        bytes_written=sum(r.bytes for r in results if r.status == "written"),
+        bytes_total=sum(r.bytes for r in results if r.status != "failed"),
+        seconds=round(seconds, 2), per_scenario=per,
+        expert_not_clean=sorted(f"{r.name} ({r.expert_status})" for r in results
+                                if r.status == "written" and r.expert_success is False),
+    )
+
+
+def format_summary(s: CollectSummary) -> str:
+    mb = 1 / (1 << 20)
+    lines = [
+        f"collect: {s.routes} routes -> {s.out}  ({s.seconds:.1f} s)",
+        f"  written {s.written}, skipped {s.skipped} (finished before), failed {len(s.failed)}",
+        f"  frames: {s.frames_written} written, {s.frames_skipped} in skipped clips",
+        f"  disk: {s.bytes_written * mb:.1f} MB written, {s.bytes_total * mb:.1f} MB for this route set",
+        f"  {'scenario':<42} {'written':>7} {'skipped':>7} {'failed':>6} {'frames':>7}",
+    ]
+    for name, p in s.per_scenario.items():
+        lines.append(f"  {name:<42} {p['written']:>7} {p['skipped']:>7} {p['failed']:>6} {p['frames']:>7}")
+    if s.expert_not_clean:
+        lines.append(f"  {len(s.expert_not_clean)} clips where the expert's run was not a success "
+                     f"(kept; meta.json has the record): {', '.join(s.expert_not_clean)}")
+    for f in s.failed:
+        lines.append(f"  FAILED route {f['route_id']} ({f['clip']}): {f['error']}")
+    lines.append(f"  summary: {Path(s.out) / SUMMARY_FILE}")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    import hydra
+
+    @hydra.main(config_path=str(CONF_DIR), config_name="collect", version_base="1.3")
+    def _run(cfg) -> None:
+        summary = collect(cfg)
+        if summary.failed:
+            sys.exit(1)
+
+    _run()
+
+
+if __name__ == "__main__":
+    main()
