@@ -19,3 +19,17 @@ def shared_path(*parts: str) -> Path:
     if not p.exists():
         pytest.skip(f"{p} is absent: the shared reference data exists only on the developers' and CI machines")
     return p
+
+CONF = ROOT / "conf"
+
+
+@pytest.fixture(scope="session")
+def sim_clips(tmp_path_factory) -> Path:
+    """Two short clips driven by the expert in the embedded world (real sensors, real
+    Bench2Drive layout), shared by the tests that train or read clips."""
+    from deepsight.sim.collect import collect
+
+    out = tmp_path_factory.mktemp("sim") / "clips"
+    summary = collect(["routes=train", "max_routes=2", "max_steps=90", "workers=1", f"out={out}"])
+    assert summary.written == 2 and not summary.failed, summary
+    return out

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from deepsight.data.clips import ClipError, find_clips, open_clip
-from deepsight.data.datamodule import DeepSightDataModule, split_clips
+from deepsight.data.datamodule import DeepSightDataModule, select_keys, split_clips
 from deepsight.data.samples import (
     SampleBuilder,
     SampleKey,
@@ -95,10 +95,11 @@ def test_datamodule_batches_and_keep_filter(tmp_path):
     for i in range(3):
         write_clip(tmp_path, f"ParkedObstacle_Embedded_Route{i}_Weather0", frames=50)
     clips = find_clips(tmp_path, CAMS).clips
+    keys, dropped = select_keys(clips, keep=lambda c, f: f % 3 != 0)
+    assert dropped == sum(1 for k in index_samples(clips) if k.frame % 3 == 0) and dropped > 0
+    assert all(k.frame % 3 for k in keys)
     builder = SampleBuilder(clips, CAMS, load_images=False)
-    dm = DeepSightDataModule(clips, builder, collate=list, batch_size=4, val_fraction=0.34,
-                             keep=lambda c, f: f % 3 != 0)
-    assert dm.dropped == sum(1 for k in index_samples(clips) if k.frame % 3 == 0)
+    dm = DeepSightDataModule(clips, keys, builder, collate=list, batch_size=4, val_fraction=0.34)
     batch = next(iter(dm.train_dataloader()))
     assert len(batch) == 4 and "waypoints" in batch[0] and "images" not in batch[0]
     assert dm.val_keys and {k.clip for k in dm.val_keys}.isdisjoint({k.clip for k in dm.train_keys})

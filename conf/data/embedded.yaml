@@ -9,8 +9,7 @@ val_fraction: 0.15  # of clips, stratified by scenario type
 max_val_samples: 192
 batch_size: 8
 num_workers: 0
-# When the clips folder is empty, collect it first with these settings.
+# When the clips folder is empty, collect it first (python -m deepsight.sim.collect with
+# these overrides, out=${data.clips}): 8 seeded routes of every scenario type.
 collect_if_missing: true
-collect:
-  routes: train
-  workers: 2
+collect: [routes=train, routes.generate.seeds_per_scenario=8, workers=2]

@@ -51,24 +51,30 @@ class SampleDataset(Dataset):
         return self.builder(self.keys[i])
 
 
-class DeepSightDataModule(L.LightningDataModule):
-    """Indexes samples of the given clips and serves them through `collate`.
+def select_keys(clips: Sequence[Clip], stride: int = 1,
+                keep: Callable[[Clip, int], bool] | None = None) -> tuple[list[SampleKey], int]:
+    """Indexed samples, minus those `keep` rejects (e.g. frames whose CoT annotation was
+    rejected); returns the keys and how many were dropped, which the caller reports."""
+    keys = index_samples(clips, stride=stride)
+    if keep is None:
+        return keys, 0
+    kept = [k for k in keys if keep(clips[k.clip], k.frame)]
+    return kept, len(keys) - len(kept)
 
-    `keep` filters sample keys (e.g. frames whose CoT annotation was rejected); how many it
-    removed is in `self.dropped` and is reported by the training script.
-    """
+
+class DeepSightDataModule(L.LightningDataModule):
+    """Serves the given sample keys, split by clip into train and val, through `collate`."""
 
     def __init__(
         self,
         clips: Sequence[Clip],
+        keys: Sequence[SampleKey],
         builder: SampleBuilder,
         collate: Callable[[list[dict]], Any],
         batch_size: int = 8,
         val_batch_size: int | None = None,
         val_fraction: float = 0.1,
-        stride: int = 1,
         num_workers: int = 0,
-        keep: Callable[[Clip, int], bool] | None = None,
         max_val_samples: int | None = None,
     ):
         super().__init__()
@@ -76,11 +82,6 @@ class DeepSightDataModule(L.LightningDataModule):
         self.batch_size, self.val_batch_size = batch_size, val_batch_size or batch_size
         self.num_workers = num_workers
         train_c, val_c = split_clips(self.clips, val_fraction)
-        keys = index_samples(self.clips, stride=stride)
-        self.dropped = 0
-        if keep is not None:
-            kept = [k for k in keys if keep(self.clips[k.clip], k.frame)]
-            self.dropped, keys = len(keys) - len(kept), kept
         train_set, val_set = set(train_c), set(val_c)
         self.train_keys = [k for k in keys if k.clip in train_set]
         self.val_keys = [k for k in keys if k.clip in val_set]
@@ -90,9 +91,6 @@ class DeepSightDataModule(L.LightningDataModule):
             self.val_keys = [self.val_keys[int(i * step)] for i in range(max_val_samples)]
         if not self.train_keys:
             raise ValueError(f"no training samples from {len(self.clips)} clips (each needs > 40 frames)")
-
-    def all_keys(self) -> list[SampleKey]:
-        return self.train_keys + self.val_keys
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(SampleDataset(self.train_keys, self.builder), batch_size=self.batch_size,

@@ -7,7 +7,7 @@ docs/data_format.md ("Training samples").
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -26,6 +26,10 @@ class WorldTargetSource(Protocol):
 
 class CotSource(Protocol):
     def get(self, clip: Clip, frame: int) -> str | None: ...
+
+
+class VisionSource(Protocol):
+    def get(self, clip: Clip, frame: int) -> torch.Tensor: ...
 
 
 @dataclass(frozen=True)
@@ -53,8 +57,9 @@ def index_samples(clips: Sequence[Clip], stride: int = 1, history: int = WAYPOIN
 class SampleBuilder:
     """Builds the sample dict of docs/data_format.md for a (clip, frame) key.
 
-    `yaw_of` turns an annotation's `theta` into the yaw of our ego frame convention
-    (identity for embedded clips; a dataset whose theta differs configures it).
+    yaw = theta + `yaw_offset` (0 for embedded clips, which store the yaw itself; a dataset
+    whose theta is a compass heading configures it). With `vision` (a cache of the frozen
+    vision tower's outputs) a sample carries `image_embeds` instead of images.
     """
 
     def __init__(
@@ -65,7 +70,8 @@ class SampleBuilder:
         world_targets: WorldTargetSource | None = None,
         cot: CotSource | None = None,
         cot_enabled: bool = False,
-        yaw_of: Callable[[float], float] = float,
+        yaw_offset: float = 0.0,
+        vision: VisionSource | None = None,
         load_images: bool = True,
     ):
         self.clips = list(clips)
@@ -74,13 +80,14 @@ class SampleBuilder:
         self.world_targets = world_targets
         self.cot = cot
         self.cot_enabled = cot_enabled
-        self.yaw_of = yaw_of
-        self.load_images = load_images
+        self.yaw_offset = yaw_offset
+        self.vision = vision
+        self.load_images = load_images and vision is None
 
     def pose(self, clip: Clip, frame: int) -> tuple[float, float, float]:
         a = clip.anno(frame)
         try:
-            return float(a["x"]), float(a["y"]), self.yaw_of(float(a["theta"]))
+            return float(a["x"]), float(a["y"]), float(a["theta"]) + self.yaw_offset
         except KeyError as e:
             raise ClipError(f"{clip.path}/anno/{frame:05d}.json.gz: missing key {e}") from e
 
@@ -112,6 +119,8 @@ class SampleBuilder:
             sample["images"] = np.stack([clip.image(cam, t) for cam in self.cameras])  # [V, H, W, 3]
             sample["history"] = np.stack(
                 [clip.image(self.history_camera, t - STEP * k) for k in range(1, WAYPOINTS + 1)])  # [4, H, W, 3]
+        if self.vision is not None:
+            sample["image_embeds"] = self.vision.get(clip, t)  # [(V + 4) * tokens, hidden]
         if self.world_targets is not None:
             sample["world_target"] = self.world_targets.get(clip, t)
         if self.cot_enabled:

@@ -1,0 +1,5 @@
+wandb:
+  enabled: false
+  project: deepsight
+  mode: disabled
+csv: true

@@ -1,0 +1,96 @@
+"""The thin LightningModule: losses in, logs and optimizer out. The model is plain nn.Module
+code in deepsight.model; this file only wires it to Lightning."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+
+from deepsight.data.samples import constant_velocity
+from deepsight.metrics.open_loop import l2_errors
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 3e-4
+    weight_decay: float = 0.01
+    betas: tuple[float, float] = (0.9, 0.95)
+    warmup_steps: int = 50
+    min_lr_ratio: float = 0.1
+
+
+class DeepSightLitModule(L.LightningModule):
+    def __init__(self, model: torch.nn.Module, optim: OptimConfig, total_steps: int, decode_val: bool = True):
+        super().__init__()
+        self.model = model
+        self.optim = optim
+        self.total_steps = max(1, total_steps)
+        self.decode_val = decode_val
+        self._val: dict[str, list] = {}
+        self.start_step = 0  # > 0 when the run resumed from a checkpoint
+
+    def on_train_start(self) -> None:
+        self.start_step = self.trainer.global_step
+
+    def training_step(self, batch: Any, batch_idx: int) -> torch.Tensor:
+        out = self.model(batch)
+        bs = batch.batch_size
+        self.log("train/loss", out.loss, prog_bar=True, batch_size=bs)
+        for name, value in out.losses.items():
+            self.log(f"train/loss_{name}", value, batch_size=bs)
+        return out.loss
+
+    def on_validation_epoch_start(self) -> None:
+        self._val = {"l2": [], "l2_cv": [], "fail": []}
+
+    def validation_step(self, batch: Any, batch_idx: int) -> None:
+        out = self.model(batch)
+        bs = batch.batch_size
+        self.log("val/loss", out.loss, batch_size=bs, sync_dist=True)
+        for name, value in out.losses.items():
+            self.log(f"val/loss_{name}", value, batch_size=bs, sync_dist=True)
+        if not self.decode_val:
+            return
+        preds = self.model.predict(batch)
+        gt = batch.waypoints.detach().cpu().numpy()  # [B, 4, 2]
+        pred = np.stack([p.waypoints for p in preds])
+        self._val["l2"].append(l2_errors(pred, gt))
+        self._val["l2_cv"].append(l2_errors(constant_velocity(batch.speed.cpu().numpy()), gt))
+        self._val["fail"] += [not p.ok for p in preds]
+
+    def on_validation_epoch_end(self) -> None:
+        if not self._val.get("l2"):
+            return
+        l2 = np.concatenate(self._val["l2"])  # [N, 4]: error at 0.5, 1.0, 1.5, 2.0 s
+        cv = np.concatenate(self._val["l2_cv"])
+        for i, t in enumerate(("0.5s", "1s", "1.5s", "2s")):
+            self.log(f"val/l2_{t}", float(l2[:, i].mean()))
+        self.log("val/l2_avg", float(l2.mean()), prog_bar=True)
+        self.log("val/l2_cv_avg", float(cv.mean()))
+        self.log("val/l2_ratio_to_cv", float(l2.mean() / max(cv.mean(), 1e-6)))
+        self.log("val/decode_failures", float(np.sum(self._val["fail"])))
+        self.log("val/samples", float(len(l2)))
+
+    def configure_optimizers(self):
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        decay = [p for p in params if p.ndim >= 2]
+        no_decay = [p for p in params if p.ndim < 2]
+        opt = torch.optim.AdamW(
+            [{"params": decay, "weight_decay": self.optim.weight_decay},
+             {"params": no_decay, "weight_decay": 0.0}],
+            lr=self.optim.lr, betas=tuple(self.optim.betas))
+        warm, total, floor = self.optim.warmup_steps, self.total_steps, self.optim.min_lr_ratio
+
+        def schedule(step: int) -> float:
+            if step < warm:
+                return (step + 1) / warm
+            p = min(1.0, (step - warm) / max(1, total - warm))
+            return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, schedule)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}

@@ -1,0 +1,194 @@
+"""Waypoints <-> action tokens (Sec. 3.4 "Unified Training Strategy").
+
+Two schemes (`ActionTokenConfig.scheme`):
+
+- grid: the paper's K BEV grid cells, one token per waypoint. Cell (ix, iy) covers
+  x in [x_min + ix*cell, x_min + (ix+1)*cell) (ego forward) and the same for y (ego right);
+  token k = ix * ny + iy; decoding gives the cell centre, so the quantization error of an
+  in-grid point is at most half a cell diagonal (cell * sqrt(2) / 2).
+- pixel_offset: the released code's scheme, two tokens per waypoint: the x offset then the
+  y offset from the ego, each rounded to `offset_resolution` metres, `offset_values` values
+  per axis (511: -255 .. 255); error at most half a step per axis.
+
+Targets outside the representable range are clipped to the nearest cell and counted.
+
+Decoding a generated span is strict: exactly the expected action tokens (x/y alternating
+for pixel_offset), then the end token. Anything else (wrong count, a text or unknown
+token, a missing end) is a counted failure (`DecodeResult.ok = False`, with the reason),
+and the waypoints fall back to a constant-velocity rollout at the current speed, straight
+ahead along the ego heading (`deepsight.data.samples.constant_velocity`). The fallback
+is a defined, safe-ish behaviour for closed loop, never a silent default: callers count
+`ok` and report it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from deepsight.data.samples import constant_velocity
+from deepsight.model.config import ActionTokenConfig
+
+
+@dataclass
+class EncodeResult:
+    ids: list[int]  # vocabulary ids, tokens_per_trajectory of them
+    clipped: int  # waypoints outside the representable range (clipped to it)
+
+
+@dataclass
+class DecodeResult:
+    waypoints: np.ndarray  # [N, 2] metres, ego frame (x forward, y right)
+    ok: bool  # False: malformed generation, waypoints are the fallback
+    reason: str | None  # why it failed (None when ok)
+
+
+class ActionTokenizer:
+    """Maps waypoints to action-token ids and back.
+
+    Action tokens occupy the contiguous vocabulary ids [first_id, first_id + size);
+    `end_id` is the token that must close a trajectory span (None: not checked).
+    `counts` accumulates encode clips and decode failures for logging.
+    """
+
+    def __init__(self, cfg: ActionTokenConfig, first_id: int = 0, end_id: int | None = None):
+        self.cfg = cfg
+        self.first_id = first_id
+        self.end_id = end_id
+        self.counts: Counter[str] = Counter()
+        if cfg.scheme == "grid":
+            self.nx = round((cfg.x_max - cfg.x_min) / cfg.cell)
+            self.ny = round((cfg.y_max - cfg.y_min) / cfg.cell)
+            self.size = self.nx * self.ny
+            self.per_waypoint = 1
+        else:
+            self.half = cfg.offset_values // 2
+            self.size = 2 * cfg.offset_values  # x tokens, then y tokens
+            self.per_waypoint = 2
+
+    # -- vocabulary -------------------------------------------------------------------
+    @property
+    def tokens_per_trajectory(self) -> int:
+        return self.cfg.waypoints * self.per_waypoint
+
+    def token_strings(self) -> list[str]:
+        """The token texts, in id order, for the tokenizer to add."""
+        if self.cfg.scheme == "grid":
+            return [f"<|act_{k}|>" for k in range(self.size)]
+        n = self.cfg.offset_values
+        return [f"<|ax_{v - self.half}|>" for v in range(n)] + [f"<|ay_{v - self.half}|>" for v in range(n)]
+
+    def allowed_ids(self, position: int) -> range:
+        """The ids that may appear at `position` (0-based) of the action span."""
+        if self.cfg.scheme == "grid":
+            return range(self.first_id, self.first_id + self.size)
+        n = self.cfg.offset_values
+        start = self.first_id + (n if position % 2 else 0)
+        return range(start, start + n)
+
+    def is_action(self, token_id: int) -> bool:
+        return self.first_id <= token_id < self.first_id + self.size
+
+    def coordinates(self) -> np.ndarray:
+        """Where each action token points, in id order: grid -> [K, 2] cell centres (x, y);
+        pixel_offset -> [2n, 2] (axis 0 = x / 1 = y, offset in metres)."""
+        if self.cfg.scheme == "grid":
+            return self.cell_centres(range(self.first_id, self.first_id + self.size))
+        n = self.cfg.offset_values
+        offs = (np.arange(n) - self.half) * self.cfg.offset_resolution
+        return np.concatenate([np.stack([np.zeros(n), offs], 1), np.stack([np.ones(n), offs], 1)])
+
+    @property
+    def max_error(self) -> float:
+        """Largest quantization error of an in-range point: half a cell (step) diagonal."""
+        step = self.cfg.cell if self.cfg.scheme == "grid" else self.cfg.offset_resolution
+        return step * math.sqrt(2) / 2
+
+    # -- encode / decode ----------------------------------------------------------------
+    def encode(self, waypoints: np.ndarray) -> EncodeResult:
+        """Waypoints [N, 2] (N = cfg.waypoints) -> token ids, clipping out-of-range points."""
+        ids, clipped = self._quantize(waypoints)
+        self.counts["encoded"] += 1
+        self.counts["clipped_waypoints"] += clipped
+        return EncodeResult(ids, clipped)
+
+    def _quantize(self, waypoints: np.ndarray) -> tuple[list[int], int]:
+        wp = np.asarray(waypoints, dtype=np.float64)
+        if wp.shape != (self.cfg.waypoints, 2) or not np.isfinite(wp).all():
+            raise ValueError(f"waypoints: expected finite [{self.cfg.waypoints}, 2], got "
+                             f"{wp.shape} {wp.tolist()}")
+        c = self.cfg
+        if c.scheme == "grid":
+            ix = np.floor((wp[:, 0] - c.x_min) / c.cell).astype(np.int64)
+            iy = np.floor((wp[:, 1] - c.y_min) / c.cell).astype(np.int64)
+            outside = (wp[:, 0] < c.x_min) | (wp[:, 0] > c.x_max) | (wp[:, 1] < c.y_min) | (wp[:, 1] > c.y_max)
+            ix, iy = np.clip(ix, 0, self.nx - 1), np.clip(iy, 0, self.ny - 1)
+            local = ix * self.ny + iy
+        else:
+            v = np.round(wp / c.offset_resolution).astype(np.int64)  # [N, 2]
+            outside = (np.abs(v) > self.half).any(axis=1)
+            v = np.clip(v, -self.half, self.half) + self.half
+            local = np.stack([v[:, 0], v[:, 1] + c.offset_values], axis=1).reshape(-1)
+        return [self.first_id + int(k) for k in local], int(outside.sum())
+
+    def cell_centres(self, ids: Sequence[int]) -> np.ndarray:
+        """Well-formed action ids -> waypoints [N, 2] (no validation: see `decode`)."""
+        local = np.asarray(ids, dtype=np.int64) - self.first_id
+        c = self.cfg
+        if c.scheme == "grid":
+            ix, iy = local // self.ny, local % self.ny
+            return np.stack([c.x_min + (ix + 0.5) * c.cell, c.y_min + (iy + 0.5) * c.cell], axis=1)
+        v = local.reshape(-1, 2) - np.array([0, c.offset_values]) - self.half
+        return v * c.offset_resolution
+
+    def decode(self, ids: Sequence[int], speed: float, vocab_size: int | None = None) -> DecodeResult:
+        """A generated trajectory span (action tokens, then the end token if `end_id` is set)
+        -> waypoints [N, 2]. Malformed spans fail with a reason and the constant-velocity
+        fallback at `speed` m/s."""
+        ids = [int(t) for t in ids]
+        reason = self._malformed(ids, vocab_size)
+        if reason is not None:
+            return self.fail(speed, reason)
+        self.counts["decoded"] += 1
+        return DecodeResult(self.cell_centres(ids[: self.tokens_per_trajectory]).astype(np.float32), True, None)
+
+    def fail(self, speed: float, reason: str) -> DecodeResult:
+        """A counted failure: the constant-velocity rollout at `speed`, straight ahead."""
+        self.counts["decode_failed"] += 1
+        fallback = constant_velocity(float(speed), self.cfg.waypoints, self.cfg.dt)
+        return DecodeResult(fallback.astype(np.float32), False, reason)
+
+    def _malformed(self, ids: list[int], vocab_size: int | None) -> str | None:
+        n = self.tokens_per_trajectory
+        for i, t in enumerate(ids):
+            if t < 0 or (vocab_size is not None and t >= vocab_size):
+                return f"unknown token id {t} at position {i}"
+        body = ids[:n]
+        for i, t in enumerate(body):
+            if not self.is_action(t):
+                return f"non-action token {t} at position {i}" if t != self.end_id else \
+                    f"expected {n} action tokens, got {i}"
+            if t not in self.allowed_ids(i):
+                return f"{'y' if i % 2 else 'x'} offset expected at position {i}, got token {t}"
+        if len(body) < n:
+            return f"expected {n} action tokens, got {len(body)}"
+        rest = ids[n:]
+        if self.end_id is None:
+            return f"expected {n} action tokens, got {len(ids)}" if rest else None
+        if not rest:
+            return "missing end token"
+        if rest[0] != self.end_id:
+            return (f"expected {n} action tokens, got more" if self.is_action(rest[0])
+                    else f"expected end token after {n} action tokens, got {rest[0]}")
+        if len(rest) > 1:
+            return f"{len(rest) - 1} token(s) after the end token"
+        return None
+
+    def quantization_error(self, waypoints: np.ndarray) -> np.ndarray:
+        """Per-waypoint distance [N] between waypoints and their decoded tokens."""
+        ids, _ = self._quantize(waypoints)
+        return np.linalg.norm(self.cell_centres(ids) - np.asarray(waypoints, dtype=np.float64), axis=1)

@@ -1,0 +1,241 @@
+"""Configuration records of the DeepSight model; the Hydra YAML in conf/ mirrors them.
+
+Four records, one per Hydra group they come from: `ModelConfig` (the backbone and the
+text/image layout, conf/model/), `WorldSpec` (the world-modelling target, given by the
+target encoder, conf/world/), `ActionTokenConfig` (how waypoints become tokens) and
+`LossWeights` (Eq. 5). `DeepSightConfig` bundles them; `DeepSightConfig.from_dict` builds
+it from plain dicts (or OmegaConf nodes) and names any key it does not know.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+BACKBONES = ("tiny", "qwen2_5_vl_3b")
+WORLD_MODES = ("features", "codes", "none")
+ACTION_SCHEMES = ("grid", "pixel_offset")
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot work; the message names the field."""
+
+
+@dataclass
+class ModelConfig:
+    """The backbone and how a sample is laid out as one token sequence.
+
+    The `tiny_*` sizes apply to `backbone="tiny"` only (random weights, CPU-trainable);
+    `qwen2_5_vl_3b` always has the paper's architecture (Tables 9-10) and loads weights
+    and tokenizer from `pretrained` (a local directory) when given.
+    """
+
+    backbone: str = "tiny"
+    pretrained: str | None = None  # local Qwen2.5-VL directory; never a hub name
+    dtype: str = "float32"  # float32 | bfloat16 | float16 (weights and activations)
+    attn_implementation: str = "sdpa"  # sdpa | eager | flash_attention_2
+    freeze_vision: bool = True  # paper: frozen vision encoder, fully trained LLM
+    gradient_checkpointing: bool = False  # for 3B training
+    # tiny backbone sizes (7 M parameters with the default grid vocabulary)
+    tiny_hidden: int = 256
+    tiny_layers: int = 4
+    tiny_heads: int = 4
+    tiny_kv_heads: int = 2
+    tiny_intermediate: int = 512
+    tiny_vision_hidden: int = 128
+    tiny_vision_layers: int = 4
+    tiny_vision_heads: int = 4
+    tiny_vision_intermediate: int = 256
+    # how a from-scratch backbone's action-token embeddings start: "fourier" (neighbouring
+    # cells alike, see deepsight.fourier_action_embeddings) or "random"; with `pretrained`
+    # the added rows keep transformers' mean initialisation, as in the paper's fine-tuning
+    action_init: str = "fourier"
+    # A random frozen vision tower (no `pretrained`) is drawn from this seed, not the run's:
+    # every run then shares one "pretrained" tower, as runs of the real model share Qwen's,
+    # and one cache of its features. None: drawn from the run seed like everything else.
+    vision_seed: int | None = 0
+    tiny_vocab: int = 1024  # byte-level BPE size (256 byte symbols + merges), before special tokens
+    tokenizer_cache: str = "data/cache/tokenizer"  # tiny BPE files, one folder per hash
+    # inputs (Eq. 1)
+    image_height: int = 84  # resized to this; a multiple of patch 14 x merge 2 = 28
+    image_width: int = 140
+    history_frames: int = 4  # front camera at t-1 .. t-4 (0.5 s steps); 0 = none
+    text_decimals: int = 1  # ego speed / acceleration / target point precision
+    ego_past_waypoints: bool = False  # also write past_waypoints into the ego text
+    prompt: str = "Drive: predict the future world, reason if needed, then plan 4 waypoints."
+    # adaptive CoT (Sec. 3.3): off = no CoT span at all
+    cot: bool = True
+    max_cot_tokens: int = 48  # teacher-forced CoT is cut here (counted); generation stops here
+
+    def __post_init__(self) -> None:
+        if self.backbone not in BACKBONES:
+            raise ConfigError(f"model.backbone={self.backbone!r}: expected one of {BACKBONES}")
+        if self.dtype not in ("float32", "bfloat16", "float16"):
+            raise ConfigError(f"model.dtype={self.dtype!r}: expected float32, bfloat16 or float16")
+        if self.pretrained and self.backbone != "qwen2_5_vl_3b":
+            raise ConfigError(f"model.pretrained={self.pretrained!r} needs backbone qwen2_5_vl_3b "
+                              f"(the {self.backbone!r} backbone is always built from its config)")
+        if self.action_init not in ("fourier", "random"):
+            raise ConfigError(f"model.action_init={self.action_init!r}: expected 'fourier' or 'random'")
+        for name in ("image_height", "image_width"):
+            v = getattr(self, name)
+            if v <= 0 or v % 28:
+                raise ConfigError(f"model.{name}={v}: must be a positive multiple of 28 "
+                                  "(patch 14 x spatial merge 2)")
+        if not 0 <= self.history_frames <= 4:
+            raise ConfigError(f"model.history_frames={self.history_frames}: expected 0..4")
+        if self.max_cot_tokens < 1:
+            raise ConfigError(f"model.max_cot_tokens={self.max_cot_tokens}: must be >= 1")
+        if self.tiny_hidden % self.tiny_heads or (self.tiny_hidden // self.tiny_heads) % 16:
+            raise ConfigError(f"model.tiny_hidden={self.tiny_hidden} / tiny_heads={self.tiny_heads}: "
+                              "head size must be a multiple of 16 (3-D rope sections 1:1.5:1.5)")
+        if self.tiny_vocab <= 256:
+            raise ConfigError(f"model.tiny_vocab={self.tiny_vocab}: must exceed the 256 byte symbols")
+        if self.tiny_heads % self.tiny_kv_heads:
+            raise ConfigError(f"model.tiny_heads={self.tiny_heads} must be a multiple of "
+                              f"tiny_kv_heads={self.tiny_kv_heads}")
+
+
+@dataclass
+class WorldSpec:
+    """What the world model predicts (Sec. 3.2), as the target encoder defines it.
+
+    features: F frames x T tokens of D-dim latent features (DINOv3), regressed from learnable
+    queries with MSE. codes: F x T codebook indices (VQ-VAE, FSDrive-style), generated
+    autoregressively as extra vocabulary. none: no world modelling.
+    """
+
+    mode: str = "features"
+    frames: int = 5  # F: 1 (t+0) or 5 (t+0 .. t+2 s)
+    tokens_per_frame: int = 17  # T
+    dim: int | None = None  # D (features)
+    codebook_size: int | None = None  # codes
+
+    def __post_init__(self) -> None:
+        if self.mode not in WORLD_MODES:
+            raise ConfigError(f"world.mode={self.mode!r}: expected one of {WORLD_MODES}")
+        if self.mode != "none" and (self.frames < 1 or self.tokens_per_frame < 1):
+            raise ConfigError(f"world.frames={self.frames}, world.tokens_per_frame="
+                              f"{self.tokens_per_frame}: both must be >= 1")
+        if self.mode == "features" and not (self.dim and self.dim > 0):
+            raise ConfigError("world.dim is required for mode='features' (the target encoder's "
+                              "feature size)")
+        if self.mode == "codes" and not (self.codebook_size and self.codebook_size > 1):
+            raise ConfigError("world.codebook_size is required for mode='codes' (the VQ-VAE's "
+                              "codebook size)")
+
+    @classmethod
+    def from_encoder(cls, encoder: Any | None, frames: int) -> WorldSpec:
+        """The spec of a target encoder (deepsight.targets: `kind` "features" | "codes",
+        `tokens_per_frame`, and `dim` or `codebook_size`); None (world=none) gives mode none."""
+        if encoder is None:
+            return cls(mode="none")
+        if encoder.kind == "features":
+            return cls("features", frames, int(encoder.tokens_per_frame), dim=int(encoder.dim))
+        if encoder.kind == "codes":
+            return cls("codes", frames, int(encoder.tokens_per_frame), codebook_size=int(encoder.codebook_size))
+        raise ConfigError(f"target encoder kind {encoder.kind!r}: expected 'features' or 'codes'")
+
+    @property
+    def num_tokens(self) -> int:
+        """World tokens in the sequence: F x T queries or codes, 0 for none."""
+        return 0 if self.mode == "none" else self.frames * self.tokens_per_frame
+
+
+@dataclass
+class ActionTokenConfig:
+    """Waypoints as tokens (Sec. 3.4).
+
+    grid: one token per waypoint, the BEV cell that holds it (the paper's K cells);
+    cells of `cell` metres over x in [x_min, x_max] (forward), y in [y_min, y_max] (right).
+    pixel_offset: the released code's scheme, two tokens per waypoint, an x and a y offset
+    from the ego in units of `offset_resolution` metres, `offset_values` values per axis.
+    """
+
+    scheme: str = "grid"
+    waypoints: int = 4  # at 0.5 s steps: a 2 s horizon
+    dt: float = 0.5
+    x_min: float = -4.0
+    x_max: float = 60.0
+    y_min: float = -20.0
+    y_max: float = 20.0
+    cell: float = 0.5
+    offset_values: int = 511  # odd: offsets -(n//2) .. n//2
+    offset_resolution: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.scheme not in ACTION_SCHEMES:
+            raise ConfigError(f"actions.scheme={self.scheme!r}: expected one of {ACTION_SCHEMES}")
+        if self.waypoints < 1 or self.dt <= 0:
+            raise ConfigError(f"actions.waypoints={self.waypoints}, actions.dt={self.dt}: must be > 0")
+        if self.scheme == "grid":
+            if self.cell <= 0 or self.x_max <= self.x_min or self.y_max <= self.y_min:
+                raise ConfigError(f"actions grid x [{self.x_min}, {self.x_max}], y [{self.y_min}, "
+                                  f"{self.y_max}], cell {self.cell}: empty or inverted")
+            for name, span in (("x", self.x_max - self.x_min), ("y", self.y_max - self.y_min)):
+                n = span / self.cell
+                if abs(n - round(n)) > 1e-6:
+                    raise ConfigError(f"actions: {name} range {span} m is not a whole number of "
+                                      f"{self.cell} m cells")
+        elif self.offset_values < 3 or self.offset_values % 2 == 0 or self.offset_resolution <= 0:
+            raise ConfigError(f"actions.offset_values={self.offset_values} must be odd and >= 3, "
+                              f"offset_resolution={self.offset_resolution} > 0")
+
+
+@dataclass
+class LossWeights:
+    """Eq. 5: L = traj * CE(traj) + cot * CE(CoT) + world * L_world."""
+
+    traj: float = 1.0
+    cot: float = 1.0
+    world: float = 1.0
+
+
+@dataclass
+class DeepSightConfig:
+    """Everything the model, tokenizer and processor need."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    world: WorldSpec = field(default_factory=lambda: WorldSpec(mode="none"))
+    actions: ActionTokenConfig = field(default_factory=ActionTokenConfig)
+    loss: LossWeights = field(default_factory=LossWeights)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> DeepSightConfig:
+        """From plain dicts or OmegaConf nodes: {model: {...}, world: {...}, actions, loss}.
+        Missing groups take their defaults; unknown keys are an error that names them."""
+        d = _plain(d)
+        parts = {"model": ModelConfig, "world": WorldSpec, "actions": ActionTokenConfig,
+                 "loss": LossWeights}
+        unknown = set(d) - set(parts)
+        if unknown:
+            raise ConfigError(f"unknown config group(s) {sorted(unknown)}; expected {sorted(parts)}")
+        return cls(**{k: record(t, d.get(k) or {}, where=k) for k, t in parts.items() if k in d})
+
+
+def record(kind: type, d: Mapping[str, Any] | Any, where: str) -> Any:
+    """A config dataclass from a mapping (an instance passes through); unknown keys raise."""
+    if isinstance(d, kind):
+        return d
+    d = _plain(d)
+    names = {f.name for f in dataclasses.fields(kind)}
+    unknown = set(d) - names
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(names)}")
+    return kind(**d)
+
+
+def _plain(d: Any) -> dict[str, Any]:
+    """OmegaConf nodes become plain containers (transformers' configs reject them too)."""
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(d, DictConfig):
+            return OmegaConf.to_container(d, resolve=True)  # type: ignore[return-value]
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        pass
+    if not isinstance(d, Mapping):
+        raise ConfigError(f"expected a mapping, got {type(d).__name__}: {d!r}")
+    return dict(d)

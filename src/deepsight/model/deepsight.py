@@ -1,0 +1,509 @@
+"""DeepSight (Sec. 3): Qwen2.5-VL with learnable world queries, a world head and action tokens.
+
+One forward pass prefills everything (Eq. 1): images (current views and history) through
+the vision tower, the ego text, and the world queries Q_world [F, T, hidden] written into
+the input embeddings at their placeholder positions. Causal attention puts Eq. 6's order
+into the sequence: the CoT span and the trajectory tokens come after, and attend to, the
+query positions. From the last hidden states:
+
+- features mode: F = world_head(h at the queries) [B, F, T, D], L_world = MSE(F, F_gt) (Eq. 2);
+- codes mode (the FSDrive-style VQ baseline): code tokens are vocabulary, teacher-forced
+  in training and generated one by one at inference, L_world = CE over them;
+- CoT and trajectory: LM cross-entropy over their tokens (Sec. 3.4).
+
+L = lambda_traj L_traj + lambda_cot L_cot + lambda_world L_world (Eq. 5), each term also
+returned alone. `predict` prefills once and decodes greedily with the KV cache, following
+the grammar [codes] [CoT or placeholder] actions end (see `_grammar`).
+
+Module paths inside the backbone: `vlm.model.visual` (the vision tower, frozen),
+`vlm.model.language_model` (the LLM, trained), `vlm.lm_head`. The prefill is written out
+(embed, scatter image embeddings and queries, 3-D rope positions from the ids, LLM) rather
+than left to `vlm(input_ids=..., inputs_embeds=...)`, so that the cached-vision path and
+the query writes are visible; a test checks both give the same losses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from transformers import (
+    PreTrainedTokenizerBase,
+    Qwen2_5_VLConfig,
+    Qwen2_5_VLForConditionalGeneration,
+)
+
+from deepsight.model.action_tokens import ActionTokenizer
+from deepsight.model.config import DeepSightConfig, ModelConfig
+from deepsight.model.processor import (
+    IGNORE,
+    KIND_CODE,
+    KIND_COT,
+    KIND_TRAJ,
+    DeepSightProcessor,
+    ModelBatch,
+)
+from deepsight.model.tokenizer import TokenIds, build_tokenizer
+
+DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+# -- backbone configs -------------------------------------------------------------------
+def _token_ids(ids: TokenIds) -> dict[str, int]:
+    return {"image_token_id": ids.image_pad, "video_token_id": ids.video_pad,
+            "vision_start_token_id": ids.vision_start, "vision_end_token_id": ids.vision_end}
+
+
+def _mrope(head_dim: int) -> list[int]:
+    """3-D rope sections (temporal, height, width) over head_dim/2 frequencies, in Qwen's
+    16:24:24 proportion."""
+    q = head_dim // 2
+    return [q // 4, 3 * q // 8, q - q // 4 - 3 * q // 8]
+
+
+def tiny_backbone_config(m: ModelConfig, ids: TokenIds) -> Qwen2_5_VLConfig:
+    """A small Qwen2.5-VL with the real layout (3-D rope, window attention, 2x2 merger)."""
+    vocab = -(-ids.vocab_size // 64) * 64
+    d = m.tiny_vision_layers
+    text = {"vocab_size": vocab, "hidden_size": m.tiny_hidden, "intermediate_size": m.tiny_intermediate,
+            "num_hidden_layers": m.tiny_layers, "num_attention_heads": m.tiny_heads,
+            "num_key_value_heads": m.tiny_kv_heads, "max_position_embeddings": 4096, "rms_norm_eps": 1e-6,
+            "rope_parameters": {"rope_type": "default", "rope_theta": 1e6,
+                                "mrope_section": _mrope(m.tiny_hidden // m.tiny_heads)},
+            "bos_token_id": ids.eos, "eos_token_id": ids.eos, "pad_token_id": ids.pad}
+    vision = {"depth": d, "hidden_size": m.tiny_vision_hidden, "intermediate_size": m.tiny_vision_intermediate,
+              "num_heads": m.tiny_vision_heads, "out_hidden_size": m.tiny_hidden, "patch_size": 14,
+              "spatial_merge_size": 2, "temporal_patch_size": 2, "window_size": 112,
+              "fullatt_block_indexes": sorted({max(0, d // 2 - 1), d - 1})}
+    return Qwen2_5_VLConfig(text_config=text, vision_config=vision, tie_word_embeddings=True, **_token_ids(ids))
+
+
+def qwen2_5_vl_3b_config(ids: TokenIds, vocab_size: int = 151936) -> Qwen2_5_VLConfig:
+    """Qwen2.5-VL-3B's architecture (paper Tables 9-10): vision 32 layers, hidden 1280,
+    16 heads, patch 14; LLM 36 layers, hidden 2048, 16 heads of 128 with 2 KV heads."""
+    text = {"vocab_size": max(vocab_size, -(-ids.vocab_size // 64) * 64), "hidden_size": 2048,
+            "intermediate_size": 11008, "num_hidden_layers": 36, "num_attention_heads": 16,
+            "num_key_value_heads": 2, "max_position_embeddings": 128000, "rms_norm_eps": 1e-6,
+            "rope_parameters": {"rope_type": "default", "rope_theta": 1e6, "mrope_section": [16, 24, 24]},
+            "bos_token_id": ids.eos, "eos_token_id": ids.eos, "pad_token_id": ids.pad}
+    vision = {"depth": 32, "hidden_size": 1280, "intermediate_size": 3420, "num_heads": 16,
+              "out_hidden_size": 2048, "patch_size": 14, "spatial_merge_size": 2, "temporal_patch_size": 2,
+              "window_size": 112, "fullatt_block_indexes": [7, 15, 23, 31], "tokens_per_second": 2}
+    return Qwen2_5_VLConfig(text_config=text, vision_config=vision, tie_word_embeddings=True, **_token_ids(ids))
+
+
+def build_backbone(m: ModelConfig, ids: TokenIds) -> Qwen2_5_VLForConditionalGeneration:
+    """The Qwen2.5-VL backbone: random tiny, random 3B, or 3B weights from a local folder."""
+    dtype = DTYPES[m.dtype]
+    if m.backbone == "qwen2_5_vl_3b" and m.pretrained:
+        vlm = Qwen2_5_VLForConditionalGeneration.from_pretrained(
+            m.pretrained, local_files_only=True, dtype=dtype, attn_implementation=m.attn_implementation)
+        want = _token_ids(ids)
+        got = {k: getattr(vlm.config, k) for k in want}
+        if got != want:
+            raise ValueError(f"model.pretrained={m.pretrained}: config vision token ids {got} differ from "
+                             f"the tokenizer's {want}")
+        rows = vlm.get_input_embeddings().num_embeddings
+        if ids.vocab_size > rows:  # Qwen has spare rows: only ever grow, never shrink
+            vlm.resize_token_embeddings(ids.vocab_size, pad_to_multiple_of=64)
+        return vlm
+    cfg = tiny_backbone_config(m, ids) if m.backbone == "tiny" else qwen2_5_vl_3b_config(ids)
+    cfg._attn_implementation = m.attn_implementation
+    vlm = Qwen2_5_VLForConditionalGeneration(cfg)
+    if m.vision_seed is not None:
+        with torch.random.fork_rng():
+            torch.manual_seed(m.vision_seed)
+            vlm.model.visual.apply(vlm._init_weights)
+    return vlm.to(dtype)
+
+
+def fourier_action_embeddings(actions: ActionTokenizer, hidden: int, std: float, seed: int = 0) -> torch.Tensor:
+    """Action-token embeddings [K, hidden] with spatial structure: a fixed random projection
+    of sin/cos features of where each token points, per axis, with periods from twice the
+    range down to 4 cells.
+
+    Not in the paper. A from-scratch model otherwise treats the K cells as unrelated
+    classes and must learn each one; with neighbouring cells alike (and the LM head tied
+    to the embeddings, so their logits alike too), what it learns for one cell carries to
+    the cells around it. The features are separable in x and y, so the logits start as
+    f(x) + g(y), whose argmax is a single cell.
+    """
+    c = actions.cfg
+
+    def feats(u: torch.Tensor, cells: int) -> torch.Tensor:  # [K] in [0, 1] -> [K, 2 * octaves]
+        octaves = int(np.log2(max(cells, 4) / 2)) + 1
+        a = u[:, None] * torch.pi * 2.0 ** torch.arange(octaves)
+        return torch.cat([a.sin(), a.cos()], 1)
+
+    xy = torch.tensor(actions.coordinates(), dtype=torch.float32)
+    if c.scheme == "grid":
+        phi = torch.cat([feats((xy[:, 0] - c.x_min) / (c.x_max - c.x_min), actions.nx),
+                         feats((xy[:, 1] - c.y_min) / (c.y_max - c.y_min), actions.ny)], 1)
+    else:  # x-offset and y-offset tokens: the same 1-D features in separate blocks
+        span = 2 * actions.half * c.offset_resolution
+        f, is_y = feats(xy[:, 1] / span + 0.5, c.offset_values), xy[:, :1]
+        phi = torch.cat([f * (1 - is_y), f * is_y], 1)
+    proj = torch.randn(phi.shape[1], hidden, generator=torch.Generator().manual_seed(seed))
+    e = phi @ proj
+    return e * (std / e.std())
+
+
+def init_action_embeddings(vlm: Qwen2_5_VLForConditionalGeneration, ids: TokenIds,
+                           actions: ActionTokenizer) -> None:
+    """Write `fourier_action_embeddings` into the input embeddings (and an untied LM head),
+    at the scale of the other rows."""
+    rows = slice(ids.action_first, ids.action_first + ids.action_count)
+    with torch.no_grad():
+        for w in {id(t): t for t in (vlm.get_input_embeddings().weight, vlm.lm_head.weight)}.values():
+            std = float(w[: ids.action_first].float().std())
+            w[rows] = fourier_action_embeddings(actions, w.shape[1], std).to(w.dtype)
+
+
+# -- outputs ----------------------------------------------------------------------------
+@dataclass
+class DeepSightOutput:
+    loss: torch.Tensor  # scalar, Eq. 5
+    losses: dict[str, torch.Tensor]  # "traj", "cot" (cot on), "world" (world not none), unweighted
+    traj_logits: torch.Tensor  # [B, A, K] logits over the action tokens at the action targets
+    cot_logits: torch.Tensor | None  # [N_cot, V] logits at the CoT targets (batch order)
+    world_pred: torch.Tensor | None  # [B, F, T, D] features mode
+    code_logits: torch.Tensor | None  # [B, F*T, codebook] codes mode
+
+
+@dataclass
+class Prediction:
+    waypoints: np.ndarray  # [A, 2] metres, ego frame; the fallback when not ok
+    ok: bool  # False: malformed generation (counted), waypoints = constant-velocity fallback
+    reason: str | None  # why not ok
+    cot: str | None  # the generated CoT text; None for the placeholder or cot off
+    world: torch.Tensor | None  # [F, T, D] predicted latent features (features mode)
+    codes: torch.Tensor | None  # [F, T] generated code indices, -1 where not a code (codes mode)
+    tokens: list[int] = field(default_factory=list)  # every token after the prompt, forced ones too
+    cot_truncated: bool = False  # the CoT hit max_cot_tokens and was closed by force
+
+
+@dataclass
+class _Force:
+    token: int
+
+
+@dataclass
+class _Choose:
+    allowed: torch.Tensor | None  # [V] bool, None = any token
+
+
+@dataclass
+class _Decoding:
+    """Greedy decoding state after the prefill."""
+
+    cache: Any  # the KV cache
+    attention_mask: torch.Tensor  # [B, P + steps]
+    next_pos: torch.Tensor  # [B] rope position of the next token
+    hidden: torch.Tensor  # [B, P, H] after the prefill, [B, 1, H] after a step
+    prompt_ids: torch.Tensor  # [B, P] the left-padded prompts
+
+
+@dataclass
+class _Parsed:
+    codes: list[int] = field(default_factory=list)
+    cot: list[int] | None = None
+    traj: list[int] = field(default_factory=list)
+    error: str | None = None
+    cot_truncated: bool = False
+
+
+# -- the model --------------------------------------------------------------------------
+class DeepSightModel(nn.Module):
+    def __init__(self, cfg: DeepSightConfig, tokenizer: PreTrainedTokenizerBase,
+                 vlm: Qwen2_5_VLForConditionalGeneration):
+        super().__init__()
+        self.cfg = cfg
+        self.tokenizer = tokenizer
+        self.ids = TokenIds.resolve(tokenizer, cfg)
+        self.actions = ActionTokenizer(cfg.actions, self.ids.action_first, self.ids.traj_end)
+        self.vlm = vlm
+        rows = vlm.get_input_embeddings().num_embeddings
+        if self.ids.vocab_size > rows:
+            raise ValueError(f"tokenizer has {self.ids.vocab_size} tokens but the backbone only {rows} embedding "
+                             "rows: build both with DeepSightModel.from_config")
+        hidden = vlm.config.text_config.hidden_size
+        w = cfg.world
+        if w.mode == "features":
+            # Q_world: one learnable token per (frame, target token), same scale as the embeddings
+            q = torch.randn(w.frames, w.tokens_per_frame, hidden) * 0.02
+            self.world_queries = nn.Parameter(q.to(vlm.dtype))  # [F, T, H]
+            self.world_head = nn.Linear(hidden, w.dim).to(vlm.dtype)  # Eq. 2's projection to the targets
+        if cfg.model.freeze_vision:
+            self.vlm.model.visual.requires_grad_(False)
+            self.vlm.model.visual.eval()
+        if cfg.model.gradient_checkpointing:  # recompute LLM layer activations in backward (3B)
+            kwargs = {"use_reentrant": False}
+            if hasattr(self.vlm, "activation_checkpointing_enable"):  # transformers >= 5.x's new name
+                self.vlm.activation_checkpointing_enable(kwargs)
+            else:
+                self.vlm.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
+        self._masks: dict[str, Any] = {}
+
+    @classmethod
+    def from_config(cls, cfg: DeepSightConfig | Mapping[str, Any], tokenizer: PreTrainedTokenizerBase | None = None,
+                    extra_texts: tuple[str, ...] | list[str] = ()) -> DeepSightModel:
+        """Model (and, unless given, tokenizer) from the config records or their dict form."""
+        cfg = cfg if isinstance(cfg, DeepSightConfig) else DeepSightConfig.from_dict(cfg)
+        tokenizer = tokenizer if tokenizer is not None else build_tokenizer(cfg, extra_texts)
+        ids = TokenIds.resolve(tokenizer, cfg)
+        vlm = build_backbone(cfg.model, ids)
+        if cfg.model.action_init == "fourier" and not cfg.model.pretrained:
+            init_action_embeddings(vlm, ids, ActionTokenizer(cfg.actions, ids.action_first))
+        return cls(cfg, tokenizer, vlm)
+
+    def make_processor(self) -> DeepSightProcessor:
+        return DeepSightProcessor(self.cfg, self.tokenizer)
+
+    def train(self, mode: bool = True) -> DeepSightModel:
+        super().train(mode)
+        if self.cfg.model.freeze_vision:  # a frozen tower stays in eval mode
+            self.vlm.model.visual.eval()
+        return self
+
+    def count_parameters(self) -> dict[str, int]:
+        """Parameter counts: total, trainable, vision, llm (with embeddings), lm_head (when
+        not tied to the embeddings), world (queries and head)."""
+        def n(ps) -> int:
+            return sum(p.numel() for p in ps)
+
+        m = self.vlm.model
+        tied = self.vlm.lm_head.weight is m.language_model.embed_tokens.weight
+        world = [p for name, p in self.named_parameters() if name.startswith("world_")]
+        return {"total": n(self.parameters()), "trainable": n(p for p in self.parameters() if p.requires_grad),
+                "vision": n(m.visual.parameters()), "llm": n(m.language_model.parameters()),
+                "lm_head": 0 if tied else n(self.vlm.lm_head.parameters()), "world": n(world)}
+
+    # -- the prefill ------------------------------------------------------------------
+    def encode_images(self, pixel_values: torch.Tensor, image_grid_thw: torch.Tensor) -> torch.Tensor:
+        """The vision tower: patches [N_patches, 1176] -> merged image embeddings
+        [N_image_tokens, hidden], in batch order (what a feature cache stores)."""
+        frozen = self.cfg.model.freeze_vision
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not frozen):
+            visual = self.vlm.model.visual
+            return visual(pixel_values.to(visual.dtype), grid_thw=image_grid_thw).pooler_output
+
+    def _embed(self, batch: ModelBatch, input_ids: torch.Tensor, image_embeds: torch.Tensor | None) -> torch.Tensor:
+        """inputs_embeds [B, L, hidden]: token embeddings, image embeddings at <|image_pad|>,
+        the world queries at <|world_query|>."""
+        x = self.vlm.get_input_embeddings()(input_ids)
+        if image_embeds is None:
+            image_embeds = batch.image_embeds
+        if image_embeds is None:
+            image_embeds = self.encode_images(batch.pixel_values, batch.image_grid_thw)
+        image_mask = (input_ids == self.ids.image_pad).unsqueeze(-1)
+        if image_mask.sum() * x.shape[-1] != image_embeds.numel():
+            raise ValueError(f"batch has {int(image_mask.sum())} image tokens but {image_embeds.shape[0]} "
+                             "image embeddings")
+        x = x.masked_scatter(image_mask, image_embeds.to(x.dtype))
+        if self.cfg.world.mode == "features":
+            q = self.world_queries.reshape(1, -1, x.shape[-1]).expand(x.shape[0], -1, -1)  # [B, F*T, H]
+            x = x.masked_scatter((input_ids == self.ids.world_query).unsqueeze(-1), q.to(x.dtype))
+        return x
+
+    def _positions(self, input_ids: torch.Tensor, mm_types: torch.Tensor, grid: torch.Tensor,
+                   attention_mask: torch.Tensor) -> torch.Tensor:
+        """3-D rope positions [3, B, L]: (t, h, w) grids over image tokens, 1-D elsewhere."""
+        pos, _ = self.vlm.model.get_rope_index(input_ids, mm_token_type_ids=mm_types, image_grid_thw=grid,
+                                               attention_mask=attention_mask)
+        return pos
+
+    def _llm(self, x: torch.Tensor, pos: torch.Tensor, attention_mask: torch.Tensor, cache=None,
+             use_cache: bool = False):
+        return self.vlm.model.language_model(inputs_embeds=x, position_ids=pos, attention_mask=attention_mask,
+                                             cache=cache, use_cache=use_cache)
+
+    # -- training forward -------------------------------------------------------------
+    def forward(self, batch: ModelBatch, image_embeds: torch.Tensor | None = None) -> DeepSightOutput:
+        """Teacher-forced pass over a batch with targets. `image_embeds` (or
+        batch.image_embeds) replaces the vision tower with its cached output."""
+        if batch.labels is None:
+            raise ValueError("forward needs a batch with targets (processor(samples, targets=True))")
+        x = self._embed(batch, batch.input_ids, image_embeds)
+        pos = self._positions(batch.input_ids, batch.mm_token_type_ids, batch.image_grid_thw, batch.attention_mask)
+        h = self._llm(x, pos, batch.attention_mask).last_hidden_state  # [B, L, H]
+        B, w = batch.batch_size, self.cfg.world
+
+        # position i predicts token i+1: logits only where the next token is a target
+        target, kind = batch.labels[:, 1:], batch.label_kind[:, 1:]
+        sel = target != IGNORE
+        logits = self.vlm.lm_head(h[:, :-1][sel]).float()  # [N_targets, V]
+        ce = F.cross_entropy(logits, target[sel], reduction="none")
+        kind = kind[sel]
+        losses = {"traj": ce[kind == KIND_TRAJ].mean()}
+        if self.cfg.model.cot:
+            losses["cot"] = ce[kind == KIND_COT].mean()
+
+        is_action = (target[sel] >= self.ids.action_first) & (target[sel] < self.ids.action_first + self.ids.action_count)
+        a0, na = self.ids.action_first, self.ids.action_count
+        traj_logits = logits[is_action].view(B, -1, logits.shape[-1])[..., a0: a0 + na]  # [B, A, K]
+        cot_logits = logits[kind == KIND_COT] if self.cfg.model.cot else None
+        world_pred = code_logits = None
+        if w.mode == "features":
+            world_pred = self.world_head(h[batch.query_mask].view(B, w.frames, w.tokens_per_frame, -1))
+            losses["world"] = F.mse_loss(world_pred.float(), batch.world_target.float())
+        elif w.mode == "codes":
+            c0 = self.ids.code_first
+            code_logits = logits[kind == KIND_CODE].view(B, w.num_tokens, -1)[..., c0: c0 + self.ids.code_count]
+            losses["world"] = ce[kind == KIND_CODE].mean()
+        lw = self.cfg.loss
+        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world}
+        loss = sum(weight[k] * v for k, v in losses.items())
+        return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits)
+
+    # -- inference --------------------------------------------------------------------
+    def _grammar(self, constrained: bool) -> Generator[_Force | _Choose, int, _Parsed]:
+        """What each generated token may be, as a generator: it yields a request (force a
+        token, or choose the argmax among `allowed`), receives the token, and returns the
+        parsed spans. Unconstrained, every choice is free and malformed spans are caught
+        when parsed."""
+        ids, m, w, out = self.ids, self.cfg.model, self.cfg.world, _Parsed()
+        masks = self._grammar_masks()
+
+        def choose(name: str) -> _Choose:
+            return _Choose(masks[name] if constrained else None)
+
+        if w.mode == "codes":
+            for _ in range(w.num_tokens):  # the VQ baseline: one token per code, before all else
+                out.codes.append((yield choose("code")))
+            yield _Force(ids.code_end)
+        if m.cot:
+            t = yield choose("cot_open")
+            if t == ids.think_start:
+                out.cot = []
+                for _ in range(m.max_cot_tokens):
+                    t = yield choose("cot_body")
+                    if t == ids.think_end:
+                        break
+                    out.cot.append(t)
+                else:
+                    out.cot_truncated = True
+                    yield _Force(ids.think_end)
+            elif t != ids.cot_none:
+                out.error = f"CoT span must open with <think> or <|cot_none|>, got token {t}"
+        if m.cot or w.mode == "codes":  # otherwise <|traj_start|> ends the prompt
+            yield _Force(ids.traj_start)
+        for i in range(self.actions.tokens_per_trajectory):
+            out.traj.append((yield choose(f"action_{i % self.actions.per_waypoint}")))
+        out.traj.append((yield _Choose(None)))  # the end token is the model's own: never forced
+        return out
+
+    def _grammar_masks(self) -> dict[str, torch.Tensor]:
+        """[V] bool masks of the tokens each constrained choice allows (built once per device)."""
+        dev = self.vlm.lm_head.weight.device
+        if self._masks.get("device") != dev:
+            V, ids = self.vlm.get_input_embeddings().num_embeddings, self.ids
+
+            def mask(allowed) -> torch.Tensor:
+                m = torch.zeros(V, dtype=torch.bool, device=dev)
+                m[torch.as_tensor(list(allowed), dtype=torch.long, device=dev)] = True
+                return m
+
+            special = set(self.tokenizer.added_tokens_decoder) | set(self.tokenizer.all_special_ids)
+            text = [i for i in range(ids.vocab_size) if i not in special]
+            # CoT text: ordinary tokens only (no markers, action or vision tokens), or its end
+            self._masks = {"device": dev, "cot_open": mask([ids.think_start, ids.cot_none]),
+                           "cot_body": mask(text + [ids.think_end])}
+            for i in range(self.actions.per_waypoint):
+                self._masks[f"action_{i}"] = mask(self.actions.allowed_ids(i))
+            if self.cfg.world.mode == "codes":
+                self._masks["code"] = mask(range(ids.code_first, ids.code_first + ids.code_count))
+        return self._masks
+
+    def _prompt(self, batch: ModelBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Each row's prompt (its real tokens up to prompt_lengths), left-padded again:
+        input_ids, mm types, attention mask, all [B, P]."""
+        lengths = batch.attention_mask.sum(1)
+        L, P = batch.input_ids.shape[1], int(batch.prompt_lengths.max())
+        ids = torch.full((batch.batch_size, P), self.ids.pad, dtype=torch.long, device=batch.input_ids.device)
+        mm, att = torch.zeros_like(ids, dtype=batch.mm_token_type_ids.dtype), torch.zeros_like(ids)
+        for b in range(batch.batch_size):
+            start, n = L - int(lengths[b]), int(batch.prompt_lengths[b])
+            ids[b, P - n:] = batch.input_ids[b, start: start + n]
+            mm[b, P - n:] = batch.mm_token_type_ids[b, start: start + n]
+            att[b, P - n:] = 1
+        return ids, mm, att
+
+    def _prefill(self, batch: ModelBatch, image_embeds: torch.Tensor | None = None) -> _Decoding:
+        """One pass over every row's prompt (left-padded), keeping the KV cache."""
+        ids, mm, att = self._prompt(batch)
+        x = self._embed(batch, ids, image_embeds)
+        pos = self._positions(ids, mm, batch.image_grid_thw, att)  # [3, B, P]
+        out = self._llm(x, pos, att, use_cache=True)
+        # generated tokens are text: one position each, after the prompt's largest
+        return _Decoding(out.cache, att, pos.amax(dim=(0, 2)) + 1, out.last_hidden_state, ids)
+
+    def _step(self, d: _Decoding, tokens: torch.Tensor) -> None:
+        """Feed one token per row [B] through the cache; d.hidden becomes [B, 1, H]."""
+        B = tokens.shape[0]
+        d.attention_mask = torch.cat([d.attention_mask, torch.ones_like(d.attention_mask[:, :1])], dim=1)
+        pos = d.next_pos.view(1, B, 1).expand(3, B, 1)
+        out = self._llm(self.vlm.get_input_embeddings()(tokens[:, None]), pos, d.attention_mask, cache=d.cache,
+                        use_cache=True)
+        d.cache, d.hidden, d.next_pos = out.cache, out.last_hidden_state, d.next_pos + 1
+
+    @torch.no_grad()
+    def predict(self, batch: ModelBatch, constrained: bool = True,
+                image_embeds: torch.Tensor | None = None) -> list[Prediction]:
+        """Prefill each sample's prompt once, read the world features at the queries, then
+        decode greedily with the KV cache: codes (codes mode), the CoT or its placeholder
+        (cot on), the action tokens and the end token. Works on training batches (their
+        targets are ignored) and on processor(samples, targets=False) batches."""
+        B, w = batch.batch_size, self.cfg.world
+        d = self._prefill(batch, image_embeds)
+        world = None
+        if w.mode == "features":
+            q = d.hidden[d.prompt_ids == self.ids.world_query]  # [B * F * T, H]
+            world = self.world_head(q.view(B, w.frames, w.tokens_per_frame, -1))
+        grammars = [self._grammar(constrained) for _ in range(B)]
+        requests: list[Any] = [next(g) for g in grammars]
+        parsed: list[_Parsed | None] = [None] * B
+        tokens: list[list[int]] = [[] for _ in range(B)]
+        while True:
+            logits = self.vlm.lm_head(d.hidden[:, -1]).float()  # [B, V]
+            step = torch.full((B,), self.ids.pad, dtype=torch.long, device=logits.device)
+            for b, req in enumerate(requests):
+                if req is None:  # finished: feed padding, ignore its outputs
+                    continue
+                if isinstance(req, _Force):
+                    t = req.token
+                else:
+                    lb = logits[b] if req.allowed is None else logits[b].masked_fill(~req.allowed, float("-inf"))
+                    t = int(lb.argmax())
+                step[b] = t
+                tokens[b].append(t)
+                try:
+                    requests[b] = grammars[b].send(t)
+                except StopIteration as stop:
+                    requests[b], parsed[b] = None, stop.value
+            if all(r is None for r in requests):
+                break
+            self._step(d, step)
+        return [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b])
+                for b in range(B)]
+
+    def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None) -> Prediction:
+        """Parsed spans -> Prediction; any malformed span is a failure with the fallback."""
+        w, ids = self.cfg.world, self.ids
+        codes = None
+        error = p.error
+        if w.mode == "codes":
+            c = torch.tensor(p.codes) - ids.code_first
+            bad = (c < 0) | (c >= ids.code_count)
+            if bad.any() and error is None:
+                error = f"world span: {int(bad.sum())} of {w.num_tokens} tokens are not codes"
+            codes = c.masked_fill(bad, -1).view(w.frames, w.tokens_per_frame)
+        # a broken codes/CoT span fails the whole generation, like a broken trajectory
+        dec = self.actions.fail(speed, error) if error else self.actions.decode(p.traj, speed, ids.vocab_size)
+        cot = self.tokenizer.decode(p.cot) if p.cot is not None else None
+        return Prediction(dec.waypoints, dec.ok, dec.reason, cot, None if world is None else world.float().cpu(),
+                          codes, tokens, p.cot_truncated)

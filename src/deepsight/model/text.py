@@ -1,0 +1,66 @@
+"""The text parts of a sample (Eq. 1's T_ego and T_target), in one place.
+
+The processor writes them into every sequence and the tiny tokenizer is trained on them,
+so both read these functions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+# CARLA RoadOption ids (docs/data_format.md) -> words
+COMMANDS = {-1: "void", 1: "turn left", 2: "turn right", 3: "go straight", 4: "follow lane",
+            5: "change lane left", 6: "change lane right"}
+
+
+def command_text(command: int) -> str:
+    if command not in COMMANDS:
+        raise ValueError(f"command: unknown RoadOption id {command!r}; expected one of {sorted(COMMANDS)}")
+    return COMMANDS[command]
+
+
+def _num(x: float, decimals: int) -> str:
+    s = f"{float(x):.{decimals}f}"
+    return "0" + s[2:] if s.startswith("-0") and float(s) == 0 else s  # no "-0.0"
+
+
+def ego_text(speed: float, acceleration: Sequence[float], target_point: Sequence[float], command: int,
+             decimals: int = 1, past_waypoints: np.ndarray | None = None) -> str:
+    """'speed 5.2 m/s, acceleration 0.1 -0.3, target 12.4 -1.0, command follow lane.'"""
+    ax, ay = (_num(v, decimals) for v in acceleration)
+    tx, ty = (_num(v, decimals) for v in target_point)
+    s = f" speed {_num(speed, decimals)} m/s, acceleration {ax} {ay}, target {tx} {ty}, " \
+        f"command {command_text(command)}."
+    if past_waypoints is not None:
+        pts = "; ".join(f"{_num(x, decimals)} {_num(y, decimals)}" for x, y in np.asarray(past_waypoints))
+        s += f" past {pts}."
+    return s
+
+
+# words the tiny tokenizer should see as whole tokens: scene cues and expert actions of
+# docs/data_format.md (the CoT annotator's vocabulary) and general driving words
+SCENE_WORDS = (
+    "emergency vehicle", "construction zone", "parked obstacle", "blocked lane", "oncoming traffic",
+    "stop sign", "red light", "yellow light", "green light", "walker crossing", "lead vehicle braking",
+    "cut in", "merging traffic", "junction", "follow lane", "accelerate", "decelerate", "stop",
+    "overtake left", "overtake right", "return to lane", "yield emergency", "wait gap", "turn left",
+    "turn right", "lane change left", "lane change right", "pedestrian", "vehicle", "cyclist", "cone",
+    "barrier", "traffic light", "ahead", "behind", "left", "right", "slow down", "keep speed",
+    "because", "the ego", "should", "must", "then", "yield", "wait", "clear", "safe", "hazard",
+)
+
+
+def tokenizer_corpus(prompt: str, decimals: int, lines: int = 3000, seed: int = 0) -> list[str]:
+    """A deterministic training corpus for the tiny BPE: the prompt, ego texts over the
+    plausible value ranges, and the scene vocabulary in short sentences."""
+    rng = np.random.default_rng(seed)
+    out = [prompt, " cameras:", " history:"]
+    for _ in range(lines):
+        out.append(ego_text(rng.uniform(0, 35), rng.uniform(-8, 8, 2), rng.uniform(-80, 80, 2),
+                            int(rng.choice(list(COMMANDS))), decimals, rng.uniform(-60, 5, (4, 2))))
+    for i in range(lines // 3):
+        a, b, c = (SCENE_WORDS[j] for j in rng.integers(0, len(SCENE_WORDS), 3))
+        out.append(f"Hard. {a.capitalize()} {b}, so {c}." if i % 2 else f"{a} ahead; {b} then {c}.")
+    return out

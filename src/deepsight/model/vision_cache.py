@@ -1,0 +1,144 @@
+"""A disk cache of the frozen vision tower's outputs, so training never runs the tower.
+
+The paper freezes the vision encoder; its image embeddings are then a pure function of the
+image, and a training run can read them instead of recomputing them every step (on 2 CPU
+cores the tower is about 40% of a tiny training step). One file per clip holds the
+embeddings of every (camera, frame) the indexed samples use; the key covers the tower's
+weights, the image size and normalisation, so a different tower never reads stale files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from deepsight.data.clips import Clip
+from deepsight.data.samples import STEP, SampleKey
+from deepsight.model.deepsight import DeepSightModel
+from deepsight.targets.cache import TensorStore, clip_fingerprint
+
+log = logging.getLogger(__name__)
+
+
+def tower_fingerprint(model: DeepSightModel) -> str:
+    """Digest of the vision tower's weights (and so of what it computes)."""
+    h = hashlib.sha1()
+    for name, t in sorted(model.vlm.model.visual.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().contiguous().float().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+@dataclass
+class VisionCacheStats:
+    clips: int = 0
+    clips_computed: int = 0
+    images_encoded: int = 0
+    seconds: float = 0.0
+
+    def __str__(self) -> str:
+        return (f"vision features: {self.clips} clips, computed {self.clips_computed} "
+                f"({self.images_encoded} images) in {self.seconds:.1f} s")
+
+
+class VisionFeatureCache:
+    """`prepare(clips, keys)` encodes what is missing; `get(clip, frame)` returns a sample's
+    `image_embeds` [(V + history) * tokens, hidden] in the processor's image order (cameras
+    at t, then the history camera at t-0.5 s, t-1.0 s, ...)."""
+
+    def __init__(self, model: DeepSightModel, cameras: Sequence[str], history_camera: str,
+                 cache_dir: Path, batch_images: int = 64):
+        if not model.cfg.model.freeze_vision:
+            raise ValueError("a vision-feature cache needs model.freeze_vision=true (a trained tower changes)")
+        self.model, self.cameras, self.history_camera = model, list(cameras), history_camera
+        self.history = model.cfg.model.history_frames
+        self.processor = model.make_processor()
+        self.batch_images = batch_images
+        m = model.cfg.model
+        self.store = TensorStore(Path(cache_dir), {
+            "kind": "vision-features", "tower": tower_fingerprint(model), "backbone": m.backbone,
+            "image": [m.image_height, m.image_width], "normalise": "clip-mean-std",
+        }, prefix="vision")
+        self._loaded: dict[str, tuple[dict[tuple[str, int], int], torch.Tensor]] = {}
+
+    def _needed(self, frames: Sequence[int]) -> list[tuple[str, int]]:
+        need = {(cam, t) for t in frames for cam in self.cameras}
+        need |= {(self.history_camera, t - STEP * k) for t in frames for k in range(1, self.history + 1)}
+        return sorted(need, key=lambda x: (x[1], x[0]))
+
+    def prepare(self, clips: Sequence[Clip], keys: Sequence[SampleKey], progress: bool = True) -> VisionCacheStats:
+        t0, stats = time.perf_counter(), VisionCacheStats(clips=len({k.clip for k in keys}))
+        by_clip: dict[int, list[int]] = {}
+        for k in keys:
+            by_clip.setdefault(k.clip, []).append(k.frame)
+        todo = []
+        for ci, frames in by_clip.items():
+            clip, need = clips[ci], self._needed(frames)
+            fp = self._fingerprint(clip, need)
+            cached = self.store.load(clip.name, fp)
+            if cached is None:
+                todo.append((clip, need, fp))
+            else:
+                self._remember(clip, cached)
+        was_training = self.model.training
+        self.model.eval()
+        try:
+            for clip, need, fp in tqdm(todo, desc="vision features", unit="clip", disable=not progress or not todo):
+                embeds = []
+                for i in range(0, len(need), self.batch_images):
+                    part = need[i:i + self.batch_images]
+                    imgs = torch.stack([torch.as_tensor(clip.image(cam, f)) for cam, f in part]).numpy()
+                    pix, grid = self.processor.image_patches(imgs)
+                    with torch.no_grad():
+                        e = self.model.encode_images(pix.to(self._device()), grid.to(self._device()))
+                    embeds.append(e.reshape(len(part), -1, e.shape[-1]).to(torch.float16).cpu())
+                tensors = {"cams": torch.tensor([self._cam_index(c) for c, _ in need]),
+                           "frames": torch.tensor([f for _, f in need]), "embeds": torch.cat(embeds)}
+                self.store.save(clip.name, fp, tensors)
+                self._remember(clip, tensors)
+                stats.clips_computed += 1
+                stats.images_encoded += len(need)
+        finally:
+            self.model.train(was_training)
+        stats.seconds = time.perf_counter() - t0
+        log.info("%s", stats)
+        return stats
+
+    def get(self, clip: Clip, frame: int) -> torch.Tensor:
+        if clip.name not in self._loaded:
+            raise KeyError(f"{clip.path}: vision features not prepared (call prepare first)")
+        index, embeds = self._loaded[clip.name]
+        order = [(cam, frame) for cam in self.cameras]
+        order += [(self.history_camera, frame - STEP * k) for k in range(1, self.history + 1)]
+        try:
+            rows = [index[o] for o in order]
+        except KeyError as e:
+            raise KeyError(f"{clip.path}: no cached vision features for {e.args[0]}") from e
+        return embeds[rows].reshape(-1, embeds.shape[-1]).float()
+
+    # -- bookkeeping ------------------------------------------------------------------
+    def _cam_index(self, cam: str) -> int:
+        names = self._camera_names()
+        return names.index(cam)
+
+    def _camera_names(self) -> list[str]:
+        return list(dict.fromkeys([*self.cameras, self.history_camera]))
+
+    def _remember(self, clip: Clip, tensors: dict[str, torch.Tensor]) -> None:
+        names = self._camera_names()
+        index = {(names[int(c)], int(f)): i for i, (c, f) in enumerate(zip(tensors["cams"], tensors["frames"], strict=True))}
+        self._loaded[clip.name] = (index, tensors["embeds"])
+
+    def _fingerprint(self, clip: Clip, need: list[tuple[str, int]]) -> str:
+        wanted = hashlib.sha1(repr((self._camera_names(), need)).encode()).hexdigest()[:12]
+        return f"{clip_fingerprint(clip.path)[:12]}{wanted}"
+
+    def _device(self) -> torch.device:
+        return next(self.model.vlm.model.visual.parameters()).device

@@ -1,0 +1,270 @@
+"""On-disk caches of frozen-encoder outputs: per-clip tensor files under a content key.
+
+Generic part (reused for the frozen VLM vision-tower features):
+- `stable_hash(obj)`: short digest of a JSON-able description (the cache key).
+- `clip_fingerprint(clip_dir, subdirs)`: changes when the clip's frames change (frame count,
+  file names, sizes and mtimes in the given sub-folders, and meta.json).
+- `TensorStore(root, key_parts)`: one folder per key, one `.pt` file per item (a clip) named
+  by the item and its fingerprint; written atomically (temp file + rename, so a crash never
+  leaves a half file under the final name); a stale version of an item is removed when the
+  new one is written. A file that cannot be read is an error (`CacheError`) that names it
+  and how to rebuild it: deleting that file makes the next run recompute only that clip.
+  (We do not silently rebuild: a corrupt file after atomic writes means a disk problem or a
+  hand edit, which a person should see.)
+
+World targets: `WorldTargets(encoder, view_cfg, cache_dir)`; `prepare(index)` computes what
+is missing (one file per clip: [n_samples, F, T, D] fp16 features or [n_samples, F, T] int16
+codes, plus the frame list), `get(clip, frame)` only reads. Training never runs the encoder.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections import OrderedDict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from deepsight.data.clips import Clip
+from deepsight.targets.base import TargetEncoder, stable_hash
+from deepsight.targets.views import TargetViews, ViewConfig, as_clip
+
+log = logging.getLogger(__name__)
+
+
+class CacheError(RuntimeError):
+    """A cache file that cannot be used; the message names it and the fix."""
+
+
+def clip_fingerprint(clip_dir: Path, subdirs: Iterable[str] = ("anno",)) -> str:
+    """Digest of the clip's frame files (names, sizes, mtimes) in `subdirs` and meta.json."""
+    clip_dir = Path(clip_dir)
+    entries: list[Any] = []
+    for sub in subdirs:
+        d = clip_dir / sub
+        files = sorted(os.scandir(d), key=lambda e: e.name) if d.is_dir() else []
+        stats = [(e.name, e.stat().st_size, e.stat().st_mtime_ns) for e in files if e.is_file()]
+        entries.append([sub, len(stats), stats])
+    meta = clip_dir / "meta.json"
+    if meta.is_file():
+        st = meta.stat()
+        entries.append(["meta.json", st.st_size, st.st_mtime_ns])
+    return stable_hash(entries)
+
+
+def atomic_save(obj: Any, path: Path) -> None:
+    """torch.save to `path` via a temp file in the same folder and os.replace."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+class TensorStore:
+    """Per-item tensor files under `root/<prefix>-<key>/`; `key_parts` is written beside them
+    (manifest.json) so a person can see what a key folder holds."""
+
+    def __init__(self, root: Path, key_parts: dict[str, Any], prefix: str = "cache"):
+        self.key = stable_hash(key_parts)
+        self.dir = Path(root) / f"{prefix}-{self.key}"
+        self.key_parts = key_parts
+        self._manifest_written = False
+
+    def path(self, item: str, fingerprint: str) -> Path:
+        return self.dir / f"{item}-{fingerprint}.pt"
+
+    def load(self, item: str, fingerprint: str, mmap: bool = True) -> dict[str, torch.Tensor] | None:
+        """The item's tensors, or None when this version is not cached. mmap: large files are
+        paged in on use instead of read whole."""
+        p = self.path(item, fingerprint)
+        if not p.is_file():
+            return None
+        try:
+            data = torch.load(p, map_location="cpu", weights_only=True, mmap=mmap)
+            if not isinstance(data, dict):
+                raise TypeError(f"holds a {type(data).__name__}, not a dict of tensors")
+            return data
+        except Exception as e:  # any unreadable file: say which and how to rebuild
+            raise CacheError(f"{p}: corrupt cache file ({type(e).__name__}: {e}). Rebuild it: "
+                             f"rm '{p}' and rerun the same command (only this item is recomputed)") from e
+
+    def save(self, item: str, fingerprint: str, tensors: dict[str, torch.Tensor]) -> Path:
+        p = self.path(item, fingerprint)
+        if not self._manifest_written:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            m = self.dir / "manifest.json"
+            if not m.is_file():
+                tmp = m.with_name(f".manifest.{os.getpid()}.tmp")
+                tmp.write_text(json.dumps(self.key_parts, indent=1, sort_keys=True, default=str))
+                os.replace(tmp, m)
+            self._manifest_written = True
+        atomic_save(tensors, p)
+        for old in p.parent.glob(f"{Path(item).name}-*.pt"):  # older versions of this item
+            if old != p and old.name[len(Path(item).name) + 1:-3].isalnum():
+                old.unlink(missing_ok=True)
+        return p
+
+
+@dataclass
+class PrepareStats:
+    """What one `prepare` call did (the training script logs it)."""
+
+    clips: int = 0
+    clips_computed: int = 0
+    samples: int = 0
+    samples_computed: int = 0
+    images_encoded: int = 0
+    seconds: float = 0.0
+
+    def __str__(self) -> str:
+        return (f"world targets: {self.samples} samples in {self.clips} clips; computed "
+                f"{self.samples_computed} samples ({self.images_encoded} images) in "
+                f"{self.clips_computed} clips, {self.seconds:.1f} s")
+
+
+def dataset_tag(clip_dir: Path) -> str:
+    """The folder of clips a clip belongs to: its name plus a digest of its absolute path."""
+    parent = Path(clip_dir).resolve().parent
+    return f"{parent.name}-{stable_hash(str(parent), 8)}"
+
+
+class WorldTargets:
+    """Cached world targets of an index of (clip, frame) samples.
+
+    The key of the cache folder covers the encoder fingerprint (weights + config) and the
+    view settings (view, source, frame offsets, warp fill, theta offset, BEV override); each
+    clip's file is named by the clip's fingerprint and lives under its dataset's folder, so a
+    changed or added clip recomputes only itself.
+    """
+
+    def __init__(self, encoder: TargetEncoder, view: ViewConfig, cache_dir: Path | str,
+                 encode_batch: int = 64):
+        self.encoder = encoder
+        self.view = view
+        self.views = TargetViews(view)
+        self.kind = encoder.kind
+        self.encode_batch = encode_batch
+        self.store = TensorStore(Path(cache_dir), self.key_parts(), prefix=f"world-{encoder.kind}")
+        self._files: dict[str, tuple[str, str, dict[int, int]]] = {}  # clip -> (item, fp, frame->row)
+        self._loaded: OrderedDict[str, torch.Tensor] = OrderedDict()  # small LRU of open files
+        self.max_open = 32
+
+    @property
+    def key(self) -> str:
+        return self.store.key
+
+    def key_parts(self) -> dict[str, Any]:
+        return {"encoder": self.encoder.fingerprint(), "kind": self.encoder.kind,
+                "tokens": self.encoder.tokens_per_frame, **self.view.settings()}
+
+    def _fingerprint(self, clip: Clip) -> str:
+        return clip_fingerprint(clip.path, ("anno", f"camera/{self.view.camera}"))
+
+    def prepare(self, index: Sequence[tuple[Clip | Path | str, int]], progress: bool = True) -> PrepareStats:
+        """Make sure every (clip, frame) has its targets on disk; computes only what is missing."""
+        t0 = time.perf_counter()
+        by_clip: dict[str, tuple[Clip | Path | str, set[int]]] = {}
+        for clip, frame in index:
+            path = str(Path(clip.path if isinstance(clip, Clip) else clip).resolve())
+            by_clip.setdefault(path, (clip, set()))[1].add(int(frame))
+        stats = PrepareStats(clips=len(by_clip), samples=sum(len(f) for _, f in by_clip.values()))
+        opened = {}
+        for path, (clip_ref, frames) in by_clip.items():  # fail before any encoding, naming clip and frame
+            opened[path] = as_clip(clip_ref, self.view.camera)
+            for t in sorted(frames):
+                self.views.check(opened[path], t)
+        bar = tqdm(by_clip.items(), desc=f"world targets ({self.kind})", unit="clip", disable=not progress)
+        for path, (_, frames) in bar:
+            clip = opened[path]
+            item = f"{dataset_tag(clip.path)}/{clip.name}"
+            fp = self._fingerprint(clip)
+            have = self.store.load(item, fp)
+            rows = {int(f): i for i, f in enumerate(have["frames"].tolist())} if have else {}
+            missing = sorted(frames - set(rows))
+            if missing:
+                data, n_img = self._compute(clip, missing)
+                stats.samples_computed += len(missing)
+                stats.images_encoded += n_img
+                stats.clips_computed += 1
+                all_frames = sorted(set(rows) | set(missing))
+                merged = self._merge(have, rows, missing, data, all_frames)
+                self.store.save(item, fp, {"frames": torch.tensor(all_frames, dtype=torch.long),
+                                           "targets": merged})
+                rows = {f: i for i, f in enumerate(all_frames)}
+                self._loaded.pop(path, None)
+            self._files[path] = (item, fp, rows)
+            bar.set_postfix(computed=stats.samples_computed)
+        stats.seconds = time.perf_counter() - t0
+        log.info("%s (cache %s)", stats, self.store.dir)
+        return stats
+
+    def _compute(self, clip: Clip, frames: list[int]) -> tuple[torch.Tensor, int]:
+        """Encode the target images of `frames`: [n, F, T, D] fp16 or [n, F, T] int16.
+        Images shared between samples (front view: frame t+5 of sample t is frame t of sample
+        t+5) are encoded once."""
+        pairs = [self.views.pairs(clip, t) for t in frames]
+        unique = sorted({p for ps in pairs for p in ps})
+        out: dict[tuple[int, int], torch.Tensor] = {}
+        for i in range(0, len(unique), self.encode_batch):
+            chunk = unique[i:i + self.encode_batch]
+            imgs = np.stack([self.views.image(clip, src, ref) for src, ref in chunk])  # [B, H, W, 3]
+            enc = self._storage(self.encoder.encode(imgs))  # [B, T, D] fp16 | [B, T] int16
+            out.update(zip(chunk, enc, strict=True))
+        return torch.stack([torch.stack([out[p] for p in ps]) for ps in pairs]), len(unique)
+
+    def _storage(self, data: torch.Tensor) -> torch.Tensor:
+        if self.kind == "codes":
+            if data.numel() and int(data.max()) > torch.iinfo(torch.int16).max:
+                raise ValueError(f"codebook index {int(data.max())} does not fit the int16 cache")
+            return data.to(torch.int16)
+        return data.to(torch.float16)
+
+    @staticmethod
+    def _merge(have: dict[str, torch.Tensor] | None, rows: dict[int, int], missing: list[int],
+               data: torch.Tensor, all_frames: list[int]) -> torch.Tensor:
+        if not have:
+            return data
+        new = {f: i for i, f in enumerate(missing)}
+        return torch.stack([have["targets"][rows[f]] if f in rows else data[new[f]] for f in all_frames])
+
+    def get(self, clip: Clip | Path | str, frame: int) -> torch.Tensor:
+        """The sample's targets: float32 [F, T, D] (features) or int64 [F, T] (codes)."""
+        path = str(Path(clip.path if isinstance(clip, Clip) else clip).resolve())
+        entry = self._files.get(path)
+        if entry is None or int(frame) not in entry[2]:
+            raise KeyError(f"world targets of {path} frame {frame} were not prepared: "
+                           f"call WorldTargets.prepare(index) with this sample first")
+        item, fp, rows = entry
+        targets = self._loaded.get(path)
+        if targets is None:
+            data = self.store.load(item, fp)
+            if data is None:
+                raise CacheError(f"{self.store.path(item, fp)}: cache file vanished after prepare; "
+                                 f"rerun prepare (it recomputes this clip)")
+            targets = data["targets"]
+            self._loaded[path] = targets
+            if len(self._loaded) > self.max_open:
+                self._loaded.popitem(last=False)
+        else:
+            self._loaded.move_to_end(path)
+        x = targets[rows[int(frame)]]
+        return x.long() if self.kind == "codes" else x.float()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # DataLoader workers only read: leave the encoder (maybe a 300M-parameter ViT) and the
+        # open files behind.
+        state = self.__dict__.copy()
+        state["encoder"] = None
+        state["_loaded"] = OrderedDict()
+        return state

@@ -1,0 +1,230 @@
+"""Which images make a sample's world target, and how BEV frames are warped into the ego frame.
+
+For a sample at frame t the targets are the frames t + offsets (offsets 0 or 0, 5, 10, 15,
+20 at 10 Hz: t+0 .. t+2.0 s). BEV frames are ego-centred, so the scene at t+k is drawn around
+the ego *at t+k*; DeepSight predicts it in the ego frame *at t*, so each future BEV frame is
+warped by the rigid motion between the two ego poses (one cv2.warpAffine). Front-camera
+targets are perspective images and are used as they are.
+
+BEV pixel convention (docs/data_format.md): ego x (forward) up, ego y (right) to the right;
+`ego_pixel` [row, col] is the pixel whose centre is the ego; so an ego-frame point (x, y)
+in metres lies at col = ego_col + y / mpp, row = ego_row - x / mpp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from deepsight.data.clips import Clip, ClipError, open_clip
+from deepsight.sim.bev import BEV_CLASSES, BEV_COLORS
+from deepsight.targets.base import ConfigError
+
+STEP = 5  # frames between target frames: 0.5 s at 10 Hz
+VIEWS = ("bev", "front")
+SOURCES = ("rgb_top_down", "bev_semantic")
+FRONT_CAMERA = "rgb_front"
+
+# bev_semantic class id -> RGB: the embedded world's own fixed top-down colours, so cached
+# targets never change with the weather and a colourised class map looks like rgb_top_down.
+PALETTE = np.array([BEV_COLORS[i] for i in range(len(BEV_CLASSES))], dtype=np.uint8)  # [14, 3]
+
+
+class ViewError(ClipError):
+    """A target frame or BEV geometry that does not exist; names the clip and frame."""
+
+
+@dataclass(frozen=True)
+class BevOverride:
+    """BEV scale for clips without meta.json (a downloaded Bench2Drive set)."""
+
+    meters_per_pixel: float | None = None
+    ego_pixel: tuple[float, float] | None = None  # [row, col]; None: (H // 2, W // 2)
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """Mirrors the view keys of conf/world/*.yaml (`theta_offset` comes from conf/data)."""
+
+    frames: int = 5  # 1..5 target frames at t + 0, 0.5, .. 2.0 s
+    view: str = "bev"  # bev | front
+    source: str = "rgb_top_down"  # bev only: rgb_top_down | bev_semantic (colourised)
+    bev: BevOverride = field(default_factory=BevOverride)
+    fill: tuple[int, int, int] = (0, 0, 0)  # RGB of warped pixels that have no source
+    theta_offset: float = 0.0  # yaw = theta + offset (data.theta_offset; Bench2Drive: -pi/2)
+
+    def __post_init__(self) -> None:
+        if not 1 <= int(self.frames) <= 5:
+            raise ConfigError(f"world.frames={self.frames}: must be 1..5 (paper: 1 or 5)")
+        if self.view not in VIEWS:
+            raise ConfigError(f"world.view={self.view!r}: must be one of {VIEWS}")
+        if self.view == "bev" and self.source not in SOURCES:
+            raise ConfigError(f"world.source={self.source!r}: must be one of {SOURCES}")
+        if len(self.fill) != 3 or not all(0 <= int(c) <= 255 for c in self.fill):
+            raise ConfigError(f"world.fill={self.fill!r}: must be three 0..255 RGB values")
+
+    @property
+    def offsets(self) -> tuple[int, ...]:
+        return tuple(STEP * k for k in range(int(self.frames)))
+
+    @property
+    def camera(self) -> str:
+        """The folder under camera/ that the targets are read from."""
+        return self.source if self.view == "bev" else FRONT_CAMERA
+
+    def image_settings(self) -> dict[str, Any]:
+        """What defines one frame's image before any warp: the camera folder (and the palette
+        that colourises a class map)."""
+        s: dict[str, Any] = {"camera": self.camera}
+        if self.camera == "bev_semantic":
+            s["palette"] = PALETTE.tolist()
+        return s
+
+    def settings(self) -> dict[str, Any]:
+        """Everything that changes the target images (for cache keys)."""
+        s: dict[str, Any] = {"view": self.view, "offsets": list(self.offsets), **self.image_settings()}
+        if self.view == "bev":
+            s.update(fill=list(self.fill), theta_offset=float(self.theta_offset),
+                     bev_override=[self.bev.meters_per_pixel, self.bev.ego_pixel],
+                     interpolation=self.interpolation_name)
+        return s
+
+    @property
+    def interpolation_name(self) -> str:
+        # class maps must stay crisp: nearest; RGB renders: bilinear
+        return "nearest" if self.source == "bev_semantic" else "linear"
+
+
+@dataclass(frozen=True)
+class BevGeometry:
+    """Pixel grid of one clip's BEV images."""
+
+    meters_per_pixel: float
+    ego_row: float
+    ego_col: float
+    size: tuple[int, int]  # H, W
+
+    def ego_to_pixel(self) -> np.ndarray:
+        """3x3: ego (x fwd, y right, 1) metres -> (col, row, 1) pixels (cv2 order)."""
+        k = 1.0 / self.meters_per_pixel
+        return np.array([[0.0, k, self.ego_col], [-k, 0.0, self.ego_row], [0.0, 0.0, 1.0]])
+
+
+def ego_to_world(x: float, y: float, yaw: float) -> np.ndarray:
+    """3x3: ego-frame metres -> world metres for the ego pose (x, y, yaw)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
+
+
+def warp_matrix(pose_src: tuple[float, float, float], pose_dst: tuple[float, float, float],
+                geom: BevGeometry) -> np.ndarray:
+    """2x3 map from dst pixels (BEV around pose_dst) to src pixels (BEV around pose_src):
+    dst pixel -> dst ego -> world -> src ego -> src pixel. Use with cv2.WARP_INVERSE_MAP."""
+    a = geom.ego_to_pixel()
+    m = a @ np.linalg.inv(ego_to_world(*pose_src)) @ ego_to_world(*pose_dst) @ np.linalg.inv(a)
+    return m[:2]
+
+
+def warp_bev(image: np.ndarray, pose_src: tuple[float, float, float], pose_dst: tuple[float, float, float],
+             geom: BevGeometry, fill: tuple[int, int, int], nearest: bool = False) -> np.ndarray:
+    """The BEV image drawn around pose_src, redrawn around pose_dst (same size) [H, W, 3]."""
+    h, w = image.shape[:2]
+    flags = (cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR) | cv2.WARP_INVERSE_MAP
+    return cv2.warpAffine(image, warp_matrix(pose_src, pose_dst, geom), (w, h), flags=flags,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=tuple(int(c) for c in fill))
+
+
+def colourise(ids: np.ndarray, where: str) -> np.ndarray:
+    """bev_semantic class ids [H, W] -> RGB [H, W, 3] by the fixed palette."""
+    if ids.ndim != 2:
+        raise ViewError(f"{where}: bev_semantic must be a single-channel class map, got shape {ids.shape}")
+    bad = np.unique(ids[ids >= len(PALETTE)])
+    if bad.size:
+        raise ViewError(f"{where}: class ids {bad.tolist()} are not bev_semantic classes (0..{len(PALETTE) - 1})")
+    return PALETTE[ids]
+
+
+def as_clip(clip: Clip | Path | str, camera: str) -> Clip:
+    """A Clip (the data module's reader); a path is opened and checked for `camera` images."""
+    return clip if isinstance(clip, Clip) else open_clip(Path(clip), cameras=(camera,))
+
+
+class TargetViews:
+    """The target images of (clip, t): [F, H, W, 3] uint8 RGB, warped into the ego frame at t."""
+
+    def __init__(self, cfg: ViewConfig):
+        self.cfg = cfg
+        self._geom: dict[str, BevGeometry] = {}
+
+    def check(self, clip: Clip, t: int) -> None:
+        """Raise ViewError naming clip and frame when a target frame does not exist."""
+        last = t + self.cfg.offsets[-1]
+        if t < 0 or last >= clip.frames:
+            raise ViewError(
+                f"{clip.path}: no world target at frame {t}: it needs frames {t}..{last} "
+                f"(t + {self.cfg.offsets[-1] / 10:.1f} s at 10 Hz) but the clip has frames "
+                f"0..{clip.frames - 1}")
+
+    def pairs(self, clip: Clip, t: int) -> list[tuple[int, int]]:
+        """(source frame, reference frame) per target frame; reference -1 means unwarped
+        (front view, and the current BEV frame, which is already in the ego frame at t)."""
+        self.check(clip, t)
+        if self.cfg.view == "front":
+            return [(t + k, -1) for k in self.cfg.offsets]
+        return [(t + k, t if k else -1) for k in self.cfg.offsets]
+
+    def load(self, clip: Clip, t: int) -> np.ndarray:
+        return np.stack([self.image(clip, src, ref) for src, ref in self.pairs(clip, t)])
+
+    def image(self, clip: Clip, src: int, ref: int) -> np.ndarray:
+        """Frame `src` as RGB uint8 [H, W, 3], warped into the ego frame at `ref` (-1: as is)."""
+        img = clip.image(self.cfg.camera, src)
+        if self.cfg.camera == "bev_semantic":
+            img = colourise(img, str(clip.image_path(self.cfg.camera, src)))
+        if ref < 0 or ref == src:
+            return img
+        geom = self.geometry(clip, img.shape[:2])
+        return warp_bev(img, self.pose(clip, src), self.pose(clip, ref), geom, self.cfg.fill,
+                        nearest=self.cfg.interpolation_name == "nearest")
+
+    def pose(self, clip: Clip, frame: int) -> tuple[float, float, float]:
+        a = clip.anno(frame)
+        try:
+            return float(a["x"]), float(a["y"]), float(a["theta"]) + float(self.cfg.theta_offset)
+        except KeyError as e:
+            raise ViewError(f"{clip.path}/anno/{frame:05d}.json.gz: missing key {e} (ego pose)") from e
+
+    def geometry(self, clip: Clip, shape: tuple[int, int]) -> BevGeometry:
+        """The clip's BEV grid: meta.json `bev`, else the world.bev override, else an error."""
+        key = str(clip.path)
+        if key not in self._geom:
+            self._geom[key] = bev_geometry(clip, shape, self.cfg.bev)
+        g = self._geom[key]
+        if g.size != tuple(shape):
+            raise ViewError(f"{clip.path}: BEV image is {shape[0]}x{shape[1]} px but its BEV geometry "
+                            f"says {g.size[0]}x{g.size[1]}")
+        return g
+
+
+def bev_geometry(clip: Clip, shape: tuple[int, int], override: BevOverride) -> BevGeometry:
+    h, w = int(shape[0]), int(shape[1])
+    bev = clip.meta.get("bev")
+    if bev:
+        try:
+            size = bev["size"]
+            size = (int(size), int(size)) if np.isscalar(size) else (int(size[0]), int(size[1]))
+            row, col = bev["ego_pixel"]
+            return BevGeometry(float(bev["meters_per_pixel"]), float(row), float(col), size)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ViewError(f"{clip.path / 'meta.json'}: malformed 'bev' entry {bev!r} "
+                            f"(needs size, meters_per_pixel, ego_pixel): {e}") from e
+    if override.meters_per_pixel is None:
+        raise ViewError(
+            f"{clip.path}: no BEV scale: meta.json has no 'bev' entry and world.bev.meters_per_pixel "
+            f"is not set (set world.bev.meters_per_pixel, and world.bev.ego_pixel if the ego is not at the image centre, for Bench2Drive clips)")
+    row, col = override.ego_pixel if override.ego_pixel is not None else (h // 2, w // 2)
+    return BevGeometry(float(override.meters_per_pixel), float(row), float(col), (h, w))

@@ -1,0 +1,215 @@
+"""python -m deepsight.train [+ablation=NAME] [trainer=cpu|gpu|ddp|fsdp] [key=value ...]
+
+Reads the order of the paper top to bottom: clips -> CoT annotations -> world targets ->
+model -> cached vision features -> data module -> Lightning trainer -> results.json.
+Everything frozen (target encoder, vision tower, annotator) runs once and is cached, so
+an epoch only trains the LLM, the world queries and the heads.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
+from lightning.pytorch.loggers import CSVLogger, WandbLogger
+from omegaconf import DictConfig, OmegaConf
+
+from deepsight.data.clips import Clip, find_clips
+from deepsight.data.datamodule import DeepSightDataModule, select_keys
+from deepsight.data.samples import SampleBuilder, index_samples
+from deepsight.lit_module import DeepSightLitModule, OptimConfig
+from deepsight.model.config import DeepSightConfig, WorldSpec
+from deepsight.model.deepsight import DeepSightModel
+from deepsight.runinfo import run_record, write_json_atomic
+
+log = logging.getLogger("deepsight.train")
+CONF = str(Path(__file__).resolve().parents[2] / "conf")
+
+
+def load_clips(cfg: DictConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
+    """The clips of `cfg.data`, collecting them with the expert first when the folder is
+    empty and `data.collect_if_missing`. Broken clips are returned with their reasons."""
+    root = Path(cfg.data.clips)
+    cams = tuple(cfg.data.cameras)
+    if cfg.data.collect_if_missing and (not root.is_dir() or not find_clips(root).clips):
+        from deepsight.sim.collect import collect  # the embedded world, only when needed
+
+        overrides = [*cfg.data.collect, f"out={root}"]
+        log.info("no clips in %s: collecting them with the expert (%s)", root, " ".join(overrides))
+        summary = collect(overrides)
+        log.info("collected: %s", summary)
+    scan = find_clips(root, cams)
+    rejected = [(str(p), r) for p, r in scan.rejected]
+    for p, r in rejected:
+        log.warning("clip not used: %s (%s)", p, r)
+    if not scan.clips:
+        raise FileNotFoundError(f"{root}: no usable clips ({len(rejected)} rejected)")
+    return scan.clips, rejected
+
+
+def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
+    m = OmegaConf.to_container(cfg.model, resolve=True)
+    m.pop("cache_vision", None)  # a training option, not part of the network
+    m["cot"] = bool(cfg.cot.enabled)
+    return DeepSightConfig.from_dict({
+        "model": m, "world": world, "actions": OmegaConf.to_container(cfg.actions, resolve=True),
+        "loss": OmegaConf.to_container(cfg.loss, resolve=True)})
+
+
+def build_strategy(trainer_cfg: dict[str, Any]) -> dict[str, Any]:
+    """FSDP's wrap policy must be a set of classes: resolve the names YAML gives."""
+    wrap = trainer_cfg.pop("fsdp_wrap", None)
+    if trainer_cfg.get("strategy") == "fsdp":
+        import transformers.models.qwen2_5_vl.modeling_qwen2_5_vl as qwen
+        from lightning.pytorch.strategies import FSDPStrategy
+
+        classes = {getattr(qwen, n) for n in wrap or []}
+        trainer_cfg["strategy"] = FSDPStrategy(auto_wrap_policy=classes, activation_checkpointing_policy=classes)
+    return trainer_cfg
+
+
+def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
+    """Train one configuration into `run_dir` (default: the Hydra job's output dir)."""
+    if run_dir is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        run_dir = Path(HydraConfig.get().runtime.output_dir)
+    run_dir = Path(run_dir)
+    results_path = run_dir / "results.json"
+    if results_path.is_file() and not cfg.overwrite and cfg.ckpt_path is None:
+        log.info("%s exists: this run finished before (overwrite=true trains again)", results_path)
+        return json.loads(results_path.read_text())
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    L.seed_everything(cfg.seed, workers=True)
+    timing: dict[str, float] = {}
+    t0 = time.perf_counter()
+
+    clips, rejected = load_clips(cfg)
+    frames = [(clips[k.clip], k.frame) for k in index_samples(clips, stride=cfg.data.stride)]
+    timing["clips_s"] = time.perf_counter() - t0
+
+    # adaptive CoT targets (annotated once, cached); rejected frames are dropped and counted
+    t = time.perf_counter()
+    cot_report = None
+    cot_index = None
+    if cfg.cot.enabled:
+        from deepsight.cot import build_cot_index
+
+        cot_index = build_cot_index(cfg.cot, clips, frames)
+        cot_report = cot_index.report.to_dict()
+        log.info("%s", cot_index.report.format())
+    keys, dropped = select_keys(clips, cfg.data.stride, cot_index.usable if cot_index else None)
+    timing["cot_s"] = time.perf_counter() - t
+
+    # world targets: a frozen encoder's features (or codes) of the future frames, cached
+    t = time.perf_counter()
+    targets, target_stats = None, None
+    if cfg.world.mode != "none":
+        from deepsight.targets import build_world_targets
+
+        targets = build_world_targets(cfg.world, theta_offset=cfg.data.theta_offset)
+        target_stats = targets.prepare([(clips[k.clip], k.frame) for k in keys])
+    world = WorldSpec.from_encoder(targets.encoder if targets else None, int(cfg.world.get("frames", 1)))
+    timing["targets_s"] = time.perf_counter() - t
+
+    # the model; the tiny tokenizer also learns the CoT vocabulary
+    summaries = sorted({r.summary for r in cot_index.records.values() if r.summary}) if cot_index else []
+    model = DeepSightModel.from_config(model_config(cfg, world), extra_texts=summaries)
+    processor = model.make_processor()
+
+    t = time.perf_counter()
+    vision, vision_stats = None, None
+    if cfg.model.cache_vision:
+        from deepsight.model.vision_cache import VisionFeatureCache
+
+        vision = VisionFeatureCache(model, cfg.data.cameras, cfg.data.history_camera,
+                                    Path(cfg.paths.cache) / "vision")
+        vision_stats = vision.prepare(clips, keys)
+    timing["vision_s"] = time.perf_counter() - t
+
+    builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, world_targets=targets,
+                            cot=cot_index.as_source() if cot_index else None, cot_enabled=bool(cfg.cot.enabled),
+                            yaw_offset=float(cfg.data.theta_offset), vision=vision)
+    dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=cfg.data.batch_size,
+                             val_fraction=cfg.data.val_fraction, num_workers=cfg.data.num_workers,
+                             max_val_samples=cfg.data.max_val_samples)
+    log.info("data: %d clips (%d rejected), %d train / %d val samples, %d dropped by CoT filtering",
+             len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
+
+    trainer_cfg = build_strategy(OmegaConf.to_container(cfg.trainer, resolve=True))
+    lit = DeepSightLitModule(model, OptimConfig(**cfg.optim), total_steps=int(trainer_cfg.get("max_steps", -1)))
+    loggers: list[Any] = []
+    if cfg.logger.csv:
+        loggers.append(CSVLogger(save_dir=str(run_dir), name="csv", version=""))
+    wandb_logger = None
+    if cfg.logger.wandb.enabled:
+        wandb_logger = WandbLogger(project=cfg.logger.wandb.project, name=f"{cfg.name}-seed{cfg.seed}",
+                                   save_dir=str(run_dir), offline=cfg.logger.wandb.mode == "offline",
+                                   mode=cfg.logger.wandb.mode,
+                                   config=OmegaConf.to_container(cfg, resolve=True))
+        loggers.append(wandb_logger)
+    ckpt = ModelCheckpoint(dirpath=run_dir / "checkpoints", save_last=True, save_top_k=1,
+                           monitor="val/l2_avg", mode="min", filename="best")
+    callbacks = [ckpt, LearningRateMonitor(logging_interval="step")]
+    if trainer_cfg.get("enable_progress_bar", True):
+        callbacks.append(TQDMProgressBar(refresh_rate=10))  # Rich's bar misbehaves in cluster logs
+    trainer = L.Trainer(**trainer_cfg, default_root_dir=str(run_dir), logger=loggers or False, callbacks=callbacks)
+
+    resume = None
+    if cfg.ckpt_path == "last":
+        previous = run_dir / "checkpoints" / "last.ckpt"
+        resume = str(previous) if previous.is_file() else None
+        log.info("resuming from %s" if resume else "no %s yet: starting fresh", resume or previous)
+    elif cfg.ckpt_path:
+        resume = str(cfg.ckpt_path)
+    t = time.perf_counter()
+    trainer.fit(lit, datamodule=dm, ckpt_path=resume)
+    timing["fit_s"] = time.perf_counter() - t
+    last = run_dir / "checkpoints" / "last.ckpt"
+    trainer.save_checkpoint(last)  # the final state (save_last only runs after a validation)
+    final = trainer.validate(lit, datamodule=dm, verbose=False)[0] if dm.val_keys else {}
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    metrics.update({k: float(v) for k, v in final.items()})
+    timing["total_s"] = time.perf_counter() - t0
+
+    record = run_record(cfg, metrics, {
+        "status": "finished",
+        "global_step": trainer.global_step,
+        "resumed_from": resume,
+        "start_step": lit.start_step,
+        "checkpoint": str(last),
+        "best_checkpoint": str(ckpt.best_model_path or ""),
+        "parameters": model.count_parameters(),
+        "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
+        "data": {"clips": len(clips), "rejected_clips": rejected, "train_samples": len(dm.train_keys),
+                 "val_samples": len(dm.val_keys), "dropped_by_cot": dropped, "cot": cot_report,
+                 "world_targets": str(target_stats) if target_stats else None,
+                 "vision_cache": str(vision_stats) if vision_stats else None},
+        "timing": timing,
+        "wandb_dir": str(Path(wandb_logger.experiment.dir).parent) if wandb_logger else None,
+    })
+    write_json_atomic(results_path, record)
+    log.info("wrote %s", results_path)
+    if wandb_logger is not None:
+        import wandb
+
+        wandb.finish()  # or the next job of a multirun reuses this run
+    return record
+
+
+@hydra.main(config_path=CONF, config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> float | None:
+    record = train(cfg)
+    return record.get("metrics", {}).get("val/l2_avg")
+
+
+if __name__ == "__main__":
+    main()

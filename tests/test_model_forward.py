@@ -1,0 +1,235 @@
+"""The teacher-forced forward pass: output shapes, loss switches, the query path, cached vision."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from deepsight.model.config import LossWeights
+from deepsight.model.deepsight import DeepSightModel, qwen2_5_vl_3b_config
+from deepsight.model.tokenizer import TokenIds, build_tokenizer
+from tests.test_model_common import CAMS, HIST, make_sample, tiny_cfg, tiny_model
+
+
+def batch_of(model: DeepSightModel, n: int = 3, **kw):
+    return model.make_processor()([make_sample(i, model.cfg, **kw) for i in range(n)])
+
+
+@pytest.mark.parametrize("world,cot,keys", [
+    ("features", True, {"traj", "cot", "world"}),
+    ("features", False, {"traj", "world"}),
+    ("codes", True, {"traj", "cot", "world"}),
+    ("none", True, {"traj", "cot"}),
+    ("none", False, {"traj"}),
+])
+def test_outputs_and_loss_terms_follow_the_switches(tmp_path, world, cot, keys):
+    model = tiny_model(tmp_path, world=world, cot=cot, loss=LossWeights(traj=1.0, cot=0.7, world=0.5))
+    b = batch_of(model)
+    out = model(b)
+    assert set(out.losses) == keys
+    assert all(torch.isfinite(v) and v > 0 for v in out.losses.values())
+    w = {"traj": 1.0, "cot": 0.7, "world": 0.5}
+    assert torch.allclose(out.loss, sum(w[k] * v for k, v in out.losses.items()))
+    assert out.traj_logits.shape == (3, 4, 32 * 16)  # [B, A, K]
+    V = model.vlm.get_input_embeddings().num_embeddings
+    if cot:  # sample 1 has "Hard. ..." (think + text + /think), samples 0 and 2 the placeholder
+        n_cot = int((b.label_kind == 1).sum())
+        assert out.cot_logits.shape == (n_cot, V) and n_cot > 2 + 2
+    else:
+        assert out.cot_logits is None
+    assert (out.world_pred.shape == (3, 2, 3, 8)) if world == "features" else out.world_pred is None
+    assert (out.code_logits.shape == (3, 6, 16)) if world == "codes" else out.code_logits is None
+    if world == "none":
+        assert not b.query_mask.any() and not hasattr(model, "world_queries")
+
+
+def test_losses_match_transformers_own_forward(tmp_path):
+    """Our prefill (image scatter, query scatter, 3-D rope positions, target-only logits)
+    against Qwen2_5_VLForConditionalGeneration.forward on the same batch and labels."""
+    model = tiny_model(tmp_path, world="features").eval()
+    b = batch_of(model)
+    with torch.no_grad():
+        out = model(b)
+        embeds = model.vlm.get_input_embeddings()(b.input_ids)
+        q = model.world_queries.reshape(1, -1, 64).expand(3, -1, -1)
+        embeds = embeds.masked_scatter(b.query_mask.unsqueeze(-1), q)  # queries written in, as stack.md says
+        for kind, name in ((2, "traj"), (1, "cot")):
+            labels = b.labels.masked_fill(b.label_kind != kind, -100)
+            hf = model.vlm(input_ids=b.input_ids, inputs_embeds=embeds, attention_mask=b.attention_mask,
+                           pixel_values=b.pixel_values, image_grid_thw=b.image_grid_thw,
+                           mm_token_type_ids=b.mm_token_type_ids, labels=labels)
+            assert torch.allclose(hf.loss, out.losses[name], atol=1e-5), name
+
+
+def test_world_loss_reaches_the_queries_and_vision_is_frozen(tmp_path):
+    model = tiny_model(tmp_path, world="features")
+    model.train()
+    assert not model.vlm.model.visual.training and model.vlm.model.language_model.training
+    out = model(batch_of(model))
+    out.losses["world"].backward()
+    assert model.world_queries.grad is not None and model.world_queries.grad.abs().sum() > 0
+    assert model.world_head.weight.grad.abs().sum() > 0
+    assert all(p.grad is None and not p.requires_grad for p in model.vlm.model.visual.parameters())
+    counts = model.count_parameters()
+    assert counts["total"] == sum(p.numel() for p in model.parameters())
+    assert counts["trainable"] == counts["total"] - counts["vision"]
+    assert counts["world"] == 2 * 3 * 64 + 64 * 8 + 8 and counts["lm_head"] == 0  # tied lm_head
+
+
+def test_trajectory_attends_to_the_queries(tmp_path):
+    model = tiny_model(tmp_path, world="features").eval()
+    b = batch_of(model)
+    with torch.no_grad():
+        before = model(b)
+        model.world_queries[1, 2] += 0.5  # one query token of the second frame
+        after = model(b)
+    assert (after.traj_logits - before.traj_logits).abs().max() > 1e-4
+    assert (after.cot_logits - before.cot_logits).abs().max() > 1e-4
+    # causality: the first frame's features come before the changed query and do not move
+    assert torch.allclose(after.world_pred[:, 0], before.world_pred[:, 0], atol=1e-6)
+    assert not torch.allclose(after.world_pred[:, 1], before.world_pred[:, 1], atol=1e-4)
+
+
+def test_cached_vision_forward_equals_uncached(tmp_path):
+    model = tiny_model(tmp_path, world="features").eval()
+    proc = model.make_processor()
+    samples = [make_sample(i, model.cfg) for i in range(3)]
+    b = proc(samples)
+    with torch.no_grad():
+        ref = model(b)
+        embeds = model.encode_images(b.pixel_values, b.image_grid_thw)  # what a cache stores
+        assert embeds.shape == (sum(b.vision_tokens), 64)
+        via_arg = model(b, image_embeds=embeds)
+        # per-sample cache entries, split by vision_tokens and put back into the samples
+        for s, e in zip(samples, embeds.split(b.vision_tokens), strict=True):
+            s["image_embeds"] = e.clone()
+            del s["images"], s["history"]
+        cached = proc(samples)
+        via_batch = model(cached)
+    assert cached.pixel_values is None
+    for out in (via_arg, via_batch):
+        assert torch.allclose(out.loss, ref.loss, atol=1e-6)
+        assert torch.allclose(out.traj_logits, ref.traj_logits, atol=1e-5)
+        assert torch.allclose(out.world_pred, ref.world_pred, atol=1e-6)
+
+
+def test_left_padding_does_not_change_a_sample(tmp_path):
+    model = tiny_model(tmp_path, world="features").eval()
+    proc = model.make_processor()
+    samples = [make_sample(i, model.cfg) for i in range(3)]  # different lengths (CoT text vs placeholder)
+    with torch.no_grad():
+        together = model(proc(samples))
+        alone = [model(proc([s])) for s in samples]
+    assert len({int(proc([s]).input_ids.shape[1]) for s in samples}) == 2
+    for i, a in enumerate(alone):
+        assert torch.allclose(together.traj_logits[i], a.traj_logits[0], atol=1e-4)
+        assert torch.allclose(together.world_pred[i], a.world_pred[0], atol=1e-5)
+
+
+def test_image_tokens_get_3d_rope_positions(tmp_path):
+    model = tiny_model(tmp_path, world="none")
+    b = batch_of(model, n=1)
+    pos = model._positions(b.input_ids, b.mm_token_type_ids, b.image_grid_thw, b.attention_mask)  # [3, 1, L]
+    img = b.input_ids[0] == model.ids.image_pad
+    first = pos[:, 0, img][:, :4]  # the 2 x 2 merged tokens of the first image
+    assert first[0].unique().numel() == 1  # one temporal index
+    assert first[1].tolist() == [first[1, 0]] * 2 + [first[1, 0] + 1] * 2  # rows
+    assert first[2].tolist() == [first[2, 0], first[2, 0] + 1] * 2  # columns
+    text = ~img & b.attention_mask[0].bool()
+    assert (pos[0, 0, text] == pos[1, 0, text]).all()  # text: the same 1-D index on all three axes
+    assert int(pos.max()) < int(b.attention_mask.sum())  # images take fewer positions than tokens
+
+
+def test_gradient_checkpointing_gives_the_same_gradients(tmp_path):
+    grads = []
+    for ckpt in (False, True):
+        model = tiny_model(tmp_path, world="features", gradient_checkpointing=ckpt).train()
+        layer = model.vlm.model.language_model.layers[0]
+        calls = []
+        if ckpt:
+            def counted(*a, _inner=layer._gradient_checkpointing_func, _calls=calls, **k):
+                _calls.append(1)
+                return _inner(*a, **k)
+
+            layer._gradient_checkpointing_func = counted
+        out = model(batch_of(model))
+        out.loss.backward()
+        assert len(calls) == int(ckpt)  # the layer really ran under checkpointing
+        grads.append((out.loss.detach(), model.world_queries.grad.clone()))
+    assert torch.allclose(grads[0][0], grads[1][0], atol=1e-6)
+    assert torch.allclose(grads[0][1], grads[1][1], atol=1e-6)
+
+
+def test_3b_config_matches_paper_tables_9_and_10(tmp_path):
+    cfg = tiny_cfg(tmp_path, world="features")
+    ids = TokenIds.resolve(build_tokenizer(cfg), cfg)
+    c = qwen2_5_vl_3b_config(ids)  # a config only: 3B weights are never built on CPU
+    v, t = c.vision_config, c.text_config
+    assert (v.depth, v.hidden_size, v.num_heads, v.patch_size) == (32, 1280, 16, 14)  # Table 9
+    assert (t.num_hidden_layers, t.hidden_size, t.num_key_value_heads) == (36, 2048, 2)  # Table 10
+    assert t.hidden_size // t.num_attention_heads == 128  # head size
+    assert v.out_hidden_size == t.hidden_size and sum(t.rope_parameters["mrope_section"]) == 64
+    assert t.vocab_size == 151936 and c.tie_word_embeddings
+    assert c.image_token_id == ids.image_pad
+
+
+def test_pretrained_loads_from_a_local_folder_and_only_grows_embeddings(tmp_path):
+    """`pretrained` reads a saved Qwen2.5-VL folder (here a tiny one); the embedding matrix
+    grows when the tokenizer outgrows it and never shrinks."""
+    src = tiny_model(tmp_path, world="none")
+    folder = tmp_path / "local-qwen"
+    src.vlm.save_pretrained(folder)
+    src.tokenizer.save_pretrained(folder)
+    rows = src.vlm.get_input_embeddings().num_embeddings
+    for world, grows in (("none", False), ("codes", True)):  # codes mode adds 100 code tokens
+        cfg = tiny_cfg(tmp_path, world=world, backbone="qwen2_5_vl_3b", pretrained=str(folder))
+        if world == "codes":
+            cfg.world = replace(cfg.world, codebook_size=100)
+        model = DeepSightModel.from_config(cfg)
+        new_rows = model.vlm.get_input_embeddings().num_embeddings
+        assert new_rows >= len(model.tokenizer) and new_rows >= rows and (new_rows > rows) == grows
+        if not grows:
+            assert torch.equal(model.vlm.lm_head.weight, src.vlm.lm_head.weight)  # the saved weights
+        assert model.ids.image_pad == src.ids.image_pad
+        out = model(model.make_processor()([make_sample(i, cfg) for i in range(2)]))
+        assert torch.isfinite(out.loss)
+
+
+def test_forward_needs_targets(tmp_path):
+    model = tiny_model(tmp_path, world="none")
+    s = make_sample(0, model.cfg)
+    b = model.make_processor()([s], targets=False)
+    with pytest.raises(ValueError, match="batch with targets"):
+        model(b)
+    assert b.vision_tokens == [(CAMS + HIST) * 4]
+
+
+def test_fourier_action_init_makes_neighbouring_cells_alike(tmp_path):
+    model = tiny_model(tmp_path, world="none")
+    a0, K = model.ids.action_first, model.ids.action_count
+    emb = model.vlm.get_input_embeddings().weight.detach()
+    acts = emb[a0: a0 + K]  # [K, H], K = 32 x 16 cells, token k = ix * 16 + iy
+    cos = torch.nn.functional.cosine_similarity
+    near = cos(acts[5 * 16 + 4], acts[5 * 16 + 5], dim=0)  # neighbours across y
+    near_x = cos(acts[5 * 16 + 4], acts[6 * 16 + 4], dim=0)  # neighbours across x
+    far = cos(acts[5 * 16 + 4], acts[25 * 16 + 12], dim=0)
+    assert near > 0.8 and near_x > 0.8 and far < 0.5
+    assert acts.std() == pytest.approx(float(emb[:a0].std()), rel=1e-3)  # the scale of the other rows
+    assert len({tuple(r.tolist()) for r in acts}) == K  # every cell its own embedding
+    plain = tiny_model(tmp_path, world="none", action_init="random")
+    p = plain.vlm.get_input_embeddings().weight.detach()[a0: a0 + K]
+    assert cos(p[5 * 16 + 4], p[5 * 16 + 5], dim=0).abs() < 0.5  # unrelated without it
+
+
+def test_random_frozen_vision_tower_is_shared_across_run_seeds(tmp_path):
+    # runs with different seeds share one "pretrained" tower (and so one feature cache)...
+    a, b = (tiny_model(tmp_path, seed=s) for s in (0, 1))
+    va, vb = (dict(m.vlm.model.visual.named_parameters()) for m in (a, b))
+    assert all(torch.equal(va[k], vb[k]) for k in va)
+    la, lb = (dict(m.vlm.model.language_model.named_parameters()) for m in (a, b))
+    assert not all(torch.equal(la[k], lb[k]) for k in la)  # ...while the LLM still follows the seed
+    c, d = (tiny_model(tmp_path, seed=s, vision_seed=None) for s in (0, 1))
+    vc, vd = (dict(m.vlm.model.visual.named_parameters()) for m in (c, d))
+    assert not all(torch.equal(vc[k], vd[k]) for k in vc)

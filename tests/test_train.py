@@ -1,0 +1,102 @@
+"""Training: every ablation composes; real runs on embedded-world clips write a checkpoint,
+results.json and logs; loss terms follow their switches; resume continues the run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from deepsight.train import train
+from tests.conftest import CONF
+
+ABLATIONS = sorted(p.stem for p in (CONF / "ablation").glob("*.yaml"))
+# (world mode, frames, view, cot, lambda_world) each paper row must resolve to
+EXPECTED = {
+    "dino_one": ("features", 1, "bev", True, 1.0), "dino_five": ("features", 5, "bev", True, 1.0),
+    "vae_one": ("codes", 1, "bev", True, 1.0), "vae_five": ("codes", 5, "bev", True, 1.0),
+    "front_view": ("features", 5, "front", True, 1.0), "bev_view": ("features", 5, "bev", True, 1.0),
+    "no_wm_no_cot": ("none", None, None, False, 1.0), "no_wm_cot": ("none", None, None, True, 1.0),
+    "wm_no_cot": ("features", 5, "bev", False, 1.0), "full": ("features", 5, "bev", True, 1.0),
+    "lambda_0_5": ("features", 5, "bev", True, 0.5), "lambda_1": ("features", 5, "bev", True, 1.0),
+    "lambda_2": ("features", 5, "bev", True, 2.0), "baseline": ("none", None, None, False, 1.0),
+}
+# A model and target encoders small enough for a few training steps in seconds.
+TINY = [
+    "model.tiny_hidden=64", "model.tiny_layers=2", "model.tiny_heads=4", "model.tiny_kv_heads=2",
+    "model.tiny_intermediate=128", "model.tiny_vision_hidden=32", "model.tiny_vision_layers=2",
+    "model.tiny_vision_heads=2", "model.tiny_vision_intermediate=64", "model.tiny_vocab=384",
+    "model.image_height=56", "model.image_width=84", "data.batch_size=4", "data.stride=4",
+    "data.max_val_samples=8", "data.val_fraction=0.5", "trainer.max_steps=4", "trainer.val_check_interval=2",
+    "trainer.log_every_n_steps=1", "trainer.enable_progress_bar=false", "threads=1",
+]
+ENCODERS = {
+    "dinov3": ["world.encoder.hidden_size=32", "world.encoder.layers=1", "world.encoder.heads=2",
+               "world.encoder.pretrain.steps=3", "world.encoder.pretrain.batch=8",
+               "world.encoder.pretrain.max_images=48", "world.encoder.pretrain.warmup_steps=1",
+               "world.encoder.pretrain.freeze_last_layer_steps=1"],
+    "vae": ["world.encoder.channels=16", "world.encoder.code_dim=8", "world.encoder.codebook_size=32",
+            "world.encoder.pretrain.steps=3", "world.encoder.pretrain.batch=8",
+            "world.encoder.pretrain.max_images=48", "world.encoder.pretrain.warmup_steps=1"],
+    "none": [],
+}
+
+
+def compose_train(overrides: list[str]):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(CONF), version_base="1.3"):
+        return compose("train", overrides=overrides)
+
+
+@pytest.mark.parametrize("name", ABLATIONS)
+def test_every_ablation_composes(name):
+    assert set(ABLATIONS) == set(EXPECTED), "a paper row without an expectation (or the reverse)"
+    cfg = compose_train([f"+ablation={name}"])
+    mode, frames, view, cot, lam = EXPECTED[name]
+    assert cfg.name == name
+    assert cfg.world.mode == mode and bool(cfg.cot.enabled) == cot and cfg.loss.world == lam
+    if frames is not None:
+        assert cfg.world.frames == frames and cfg.world.view == view
+
+
+def run(tmp_path: Path, clips: Path, ablation: str, *extra: str) -> dict:
+    cfg = compose_train([f"+ablation={ablation}", f"paths.clips={clips}", f"paths.cache={tmp_path.parent / 'cache'}",
+                         f"paths.runs={tmp_path}", "logger=csv", *TINY,
+                         *ENCODERS[compose_train([f"+ablation={ablation}"]).world.name], *extra])
+    return train(cfg, run_dir=tmp_path / ablation)
+
+
+@pytest.mark.parametrize("ablation", ["vae_five", "full", "no_wm_no_cot"])
+def test_train_writes_checkpoint_and_results(tmp_path, sim_clips, ablation):
+    rec = run(tmp_path, sim_clips, ablation)
+    out = tmp_path / ablation
+    assert (out / "checkpoints" / "last.ckpt").is_file()
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["name"] == ablation and saved["global_step"] == 4 and saved["status"] == "finished"
+    assert saved["git"]["commit"] and saved["config"]["world"]["mode"] == EXPECTED[ablation][0]
+    m = rec["metrics"]
+    # the loss terms appear and vanish with their switches
+    assert ("val/loss_world" in m) == (EXPECTED[ablation][0] != "none")
+    assert ("val/loss_cot" in m) == EXPECTED[ablation][3]
+    assert m["val/samples"] > 0 and m["val/l2_avg"] >= 0 and "val/l2_cv_avg" in m
+    assert saved["tokens_per_sample"]["world"] == {"vae_five": 5 * 64 + 2, "full": 5 * 17 + 2, "no_wm_no_cot": 0}[ablation]
+    assert (out / "csv" / "metrics.csv").is_file()
+
+
+def test_resume_and_finished_runs(tmp_path, sim_clips):
+    first = run(tmp_path, sim_clips, "no_wm_no_cot")
+    again = run(tmp_path, sim_clips, "no_wm_no_cot")  # finished: not trained again
+    assert again == json.loads(json.dumps(first))
+    resumed = run(tmp_path, sim_clips, "no_wm_no_cot", "ckpt_path=last", "trainer.max_steps=6")
+    assert resumed["start_step"] == 4 and resumed["global_step"] == 6
+    assert resumed["resumed_from"].endswith("checkpoints/last.ckpt")
+
+
+def test_wandb_offline_run_dir(tmp_path, sim_clips, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    rec = run(tmp_path, sim_clips, "no_wm_no_cot", "logger=default")
+    runs = list((tmp_path / "no_wm_no_cot" / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and rec["wandb_dir"] and any(runs[0].glob("*.wandb"))
