@@ -27,9 +27,13 @@ test-slow: setup
 lint: setup
 	$(BIN)/ruff check src tests
 
+# The main job on the embedded default: the expert closed-loop on dev10 (scored as
+# Bench2Drive), then the full DeepSight model trained on the embedded world's clips
+# (collected, annotated, pretrained and cached on first use; about 20 min the first time
+# on 2 cores, the training alone about 10 min).
 demo: setup
-	$(BIN)/python -m deepsight.metrics.synthetic runs/demo/sample
-	$(BIN)/python -m deepsight.metrics runs/demo/sample/results --metric-dir runs/demo/sample/metric --routes 5
+	$(BIN)/python -m deepsight.evaluate agent=expert routes=dev10
+	$(BIN)/python -m deepsight.train +ablation=full
 
 clean:
 	rm -rf runs outputs multirun wandb lightning_logs

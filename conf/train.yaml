@@ -24,8 +24,8 @@ actions:  # deepsight.model.config.ActionTokenConfig
   scheme: grid  # grid (the paper's K cells) | pixel_offset (the released code's)
   x_min: -4.0
   x_max: 60.0
-  y_min: -20.0
-  y_max: 20.0
+  y_min: -20.25  # 81 cells: one centred on y = 0, where most waypoints lie
+  y_max: 20.25
   cell: 0.5
 optim:
   lr: 3.0e-4

@@ -23,13 +23,14 @@ def offsets(**kw) -> ActionTokenizer:
 
 
 def test_grid_size_and_every_cell_round_trips():
-    at = grid()  # defaults: x [-4, 60], y [-20, 20], 0.5 m
-    assert (at.nx, at.ny, at.size, at.tokens_per_trajectory) == (128, 80, 10240, 4)
+    at = grid()  # defaults: x [-4, 60], y [-20.25, 20.25], 0.5 m
+    assert (at.nx, at.ny, at.size, at.tokens_per_trajectory) == (128, 81, 10368, 4)
     ids = np.arange(FIRST, FIRST + at.size)
     centres = at.cell_centres(ids)  # every cell centre encodes back to its own token
     back = [at.encode(centres[i: i + 4]).ids for i in range(0, at.size, 4)]
     assert np.array_equal(np.concatenate(back), ids)
-    assert centres.min(0).tolist() == [-3.75, -19.75] and centres.max(0).tolist() == [59.75, 19.75]
+    assert centres.min(0).tolist() == [-3.75, -20.0] and centres.max(0).tolist() == [59.75, 20.0]
+    assert 0.0 in centres[:, 1]  # straight ahead is a cell centre, not a boundary
 
 
 @pytest.mark.parametrize("make", [grid, offsets])
@@ -54,7 +55,7 @@ def test_grid_decode_gives_cell_centres():
     assert enc.clipped == 0 and len(enc.ids) == 4
     dec = at.decode(enc.ids + [END], speed=3.0)
     assert dec.ok and dec.reason is None
-    assert dec.waypoints.tolist() == [[0.25, 0.25], [5.25, -1.25], [10.25, 0.25], [59.75, -19.75]]
+    assert dec.waypoints.tolist() == [[0.25, 0.0], [5.25, -1.5], [10.25, 0.0], [59.75, -20.0]]
 
 
 def test_pixel_offset_two_tokens_per_waypoint():
@@ -80,7 +81,7 @@ def test_out_of_range_targets_are_clipped_and_counted(make, far):
     assert dec.ok
     edge = 59.75 if at.cfg.scheme == "grid" else 63.75
     assert dec.waypoints[2, 0] == pytest.approx(edge)
-    assert dec.waypoints[3, 1] == pytest.approx(-19.75 if at.cfg.scheme == "grid" else -63.75)
+    assert dec.waypoints[3, 1] == pytest.approx(-20.0 if at.cfg.scheme == "grid" else -63.75)
 
 
 @pytest.mark.parametrize("tokens,reason", [

@@ -10,7 +10,7 @@ import pytest
 
 from deepsight.metrics import ResultsError, compute_metrics, load_results
 from deepsight.metrics.bench2drive import merge_records, penalty_factor
-from deepsight.metrics.synthetic import make_record, metric_info, write_sample
+from tests.b2d_records import make_record, metric_info
 from tests.conftest import shared_path
 
 # Published Bench2Drive v0.0.3 rows (fixtures README and the paper's Tables 1-2).
@@ -234,10 +234,3 @@ def test_cli_error_exit_code(tmp_path):
     p.write_text("[")
     run = subprocess.run([sys.executable, "-m", "deepsight.metrics", str(p)], capture_output=True, text=True)
     assert run.returncode == 2 and "bad.json" in run.stderr
-
-
-def test_sample_scores_end_to_end(tmp_path):
-    res, met = write_sample(tmp_path)
-    m = compute_metrics(load_results(res), expected_routes=5, metric_dir=met)
-    assert m.routes_evaluated == 5 and m.comfort_routes == 5
-    assert 0 < m.comfortness < 100  # the swerving route fails its chunks

@@ -13,7 +13,7 @@ from deepsight.model.tokenizer import (
 )
 from tests.test_model_common import tiny_cfg
 
-TEXT = " speed 5.2 m/s, acceleration 0.0 -0.3, target 12.4 0.0, command follow lane."
+TEXT = " speed +05.2 m/s, acceleration +00.0 -00.3, target +12.4 +00.0, command follow lane."
 
 
 def test_tiny_bpe_is_deterministic_and_cached(tmp_path):

@@ -84,8 +84,9 @@ def test_batch_layout_labels_and_targets(tmp_path):
 
 def test_ego_text_precision_and_command():
     t = ego_text(5.234, [0.04, -0.26], [12.36, -0.01], 4, decimals=1)
-    assert t == " speed 5.2 m/s, acceleration 0.0 -0.3, target 12.4 0.0, command follow lane."
-    assert "speed 5.23 m/s" in ego_text(5.234, [0, 0], [0, 0], 1, decimals=2)
+    assert t == " speed +05.2 m/s, acceleration +00.0 -00.3, target +12.4 +00.0, command follow lane."
+    assert "speed +05.23 m/s" in ego_text(5.234, [0, 0], [0, 0], 1, decimals=2)
+    assert "speed +01.3 m/s" in ego_text(1.27, [0, 0], [0, 0], 1) and "target +99.9 -99.9" in ego_text(0, [0, 0], [140, -120], 1)
     with pytest.raises(ValueError, match="unknown RoadOption id 9"):
         ego_text(1.0, [0, 0], [0, 0], 9)
 
@@ -95,7 +96,7 @@ def test_ego_text_reaches_the_sequence(tmp_path):
     s = make_sample(0, proc.cfg)
     s.update(speed=5.234, acceleration=[0.0, 1.0], target_point=[20.0, -2.5], command=1)
     text = proc.tok.decode(row(proc([s]), 0))
-    assert "speed 5.2 m/s, acceleration 0.0 1.0, target 20.0 -2.5, command turn left." in text
+    assert "speed +05.2 m/s, acceleration +00.0 +01.0, target +20.0 -02.5, command turn left." in text
 
 
 def test_token_budget_by_component(tmp_path):

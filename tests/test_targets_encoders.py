@@ -104,6 +104,12 @@ def test_real_weights_load_from_a_local_folder(tmp_path):
     assert torch.allclose(enc.encode(x), torch.cat([ref[:, :1], ref[:, 5:]], 1), atol=1e-5)
     with pytest.raises(FileNotFoundError, match="config.json missing"):
         DinoV3Target.from_pretrained(tmp_path / "nowhere", 64)
+    # the same weights read from another folder keep their fingerprint (and cached targets)
+    import shutil
+
+    shutil.copytree(tmp_path / "dinov3-small", tmp_path / "moved" / "dinov3-small")
+    moved = DinoV3Target.from_pretrained(tmp_path / "moved" / "dinov3-small", 48)
+    assert moved.fingerprint() == DinoV3Target.from_pretrained(tmp_path / "dinov3-small", 48).fingerprint()
 
 
 def test_vqvae_codes_range_and_round_trip():

@@ -93,6 +93,8 @@ def test_resume_and_finished_runs(tmp_path, sim_clips):
     resumed = run(tmp_path, sim_clips, "no_wm_no_cot", "ckpt_path=last", "trainer.max_steps=6")
     assert resumed["start_step"] == 4 and resumed["global_step"] == 6
     assert resumed["resumed_from"].endswith("checkpoints/last.ckpt")
+    csv_dir = tmp_path / "no_wm_no_cot" / "csv"  # the first attempt's log survives the resume
+    assert (csv_dir / "metrics.1.csv").is_file() and (csv_dir / "metrics.csv").is_file()
 
 
 def test_wandb_offline_run_dir(tmp_path, sim_clips, monkeypatch):
@@ -100,3 +102,28 @@ def test_wandb_offline_run_dir(tmp_path, sim_clips, monkeypatch):
     rec = run(tmp_path, sim_clips, "no_wm_no_cot", "logger=default")
     runs = list((tmp_path / "no_wm_no_cot" / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and rec["wandb_dir"] and any(runs[0].glob("*.wandb"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ablation", ABLATIONS)
+def test_every_ablation_trains_a_few_steps(tmp_path, sim_clips, ablation):
+    rec = run(tmp_path, sim_clips, ablation)
+    assert rec["global_step"] == 4 and (tmp_path / ablation / "checkpoints" / "last.ckpt").is_file()
+    assert ("val/loss_world" in rec["metrics"]) == (EXPECTED[ablation][0] != "none")
+
+
+@pytest.mark.parametrize("trainer", ["gpu", "ddp", "fsdp"])
+def test_gpu_trainers_compose_and_fsdp_wraps_qwen_layers(trainer):
+    from lightning.pytorch.strategies import FSDPStrategy
+    from omegaconf import OmegaConf
+
+    from deepsight.train import build_strategy
+
+    cfg = compose_train([f"trainer={trainer}", "model=qwen2_5_vl_3b"])
+    assert cfg.trainer.precision == "bf16-mixed" and cfg.model.gradient_checkpointing
+    kwargs = build_strategy(OmegaConf.to_container(cfg.trainer, resolve=True))
+    assert "fsdp_wrap" not in kwargs
+    if trainer == "fsdp":
+        assert isinstance(kwargs["strategy"], FSDPStrategy)
+        names = {c.__name__ for c in kwargs["strategy"].kwargs["auto_wrap_policy"]._module_classes}
+        assert names == {"Qwen2_5_VLDecoderLayer", "Qwen2_5_VLVisionBlock"}

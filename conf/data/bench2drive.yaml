@@ -10,5 +10,4 @@ clips: ???
 # (see carla_garage's coordinate-system notes). Checked against real clips by the
 # real-data issue; until then treat it as documented, not verified.
 theta_offset: -1.5707963267948966
-stride: 5
 collect_if_missing: false

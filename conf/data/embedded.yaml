@@ -4,7 +4,7 @@ clips: ${paths.clips}
 cameras: [rgb_front, rgb_front_left, rgb_front_right, rgb_back, rgb_back_left, rgb_back_right]
 history_camera: rgb_front
 theta_offset: 0.0  # yaw = theta + offset; embedded clips store yaw itself
-stride: 2  # index every 2nd frame (neighbours are near duplicates)
+stride: 5  # a sample every 0.5 s (frames 0.1 s apart are near duplicates)
 val_fraction: 0.15  # of clips, stratified by scenario type
 max_val_samples: 192
 batch_size: 8

@@ -75,6 +75,20 @@ def build_strategy(trainer_cfg: dict[str, Any]) -> dict[str, Any]:
     return trainer_cfg
 
 
+
+def keep_earlier_csv(csv_dir: Path) -> Path | None:
+    """Move an earlier attempt's metrics.csv aside (metrics.1.csv, ...): Lightning's CSVLogger
+    deletes it when a resumed run starts logging into the same folder."""
+    current = csv_dir / "metrics.csv"
+    if not current.is_file():
+        return None
+    n = 1
+    while (csv_dir / f"metrics.{n}.csv").exists():
+        n += 1
+    kept = current.rename(csv_dir / f"metrics.{n}.csv")
+    log.info("kept the earlier attempt's metrics as %s", kept)
+    return kept
+
 def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     """Train one configuration into `run_dir` (default: the Hydra job's output dir)."""
     if run_dir is None:
@@ -148,6 +162,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     lit = DeepSightLitModule(model, OptimConfig(**cfg.optim), total_steps=int(trainer_cfg.get("max_steps", -1)))
     loggers: list[Any] = []
     if cfg.logger.csv:
+        keep_earlier_csv(run_dir / "csv")
         loggers.append(CSVLogger(save_dir=str(run_dir), name="csv", version=""))
     wandb_logger = None
     if cfg.logger.wandb.enabled:
@@ -197,12 +212,29 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "wandb_dir": str(Path(wandb_logger.experiment.dir).parent) if wandb_logger else None,
     })
     write_json_atomic(results_path, record)
-    log.info("wrote %s", results_path)
+    print(summary(record, results_path))
     if wandb_logger is not None:
         import wandb
 
         wandb.finish()  # or the next job of a multirun reuses this run
     return record
+
+
+def summary(record: dict[str, Any], path: Path) -> str:
+    """The few lines a researcher looks at first: validation errors against the
+    constant-velocity baseline, the loss terms, where everything went."""
+    m, d = record["metrics"], record["data"]
+    lines = [f"{record['name']} (seed {record['seed']}): {record['global_step']} steps, "
+             f"{d['train_samples']} train / {d['val_samples']} val samples from {d['clips']} clips"]
+    if "val/l2_avg" in m:
+        horizons = "  ".join(f"{t} {m[f'val/l2_{t}']:.2f}" for t in ("0.5s", "1s", "1.5s", "2s"))
+        lines.append(f"  val L2 (m): {horizons}  avg {m['val/l2_avg']:.3f} vs constant velocity "
+                     f"{m['val/l2_cv_avg']:.3f} (ratio {m['val/l2_ratio_to_cv']:.2f}); "
+                     f"decode failures {int(m['val/decode_failures'])} of {int(m['val/samples'])}")
+    losses = "  ".join(f"{k.removeprefix('val/loss_')} {v:.3f}" for k, v in m.items() if k.startswith("val/loss_"))
+    lines.append(f"  val losses: {losses}")
+    lines.append(f"  results: {path}\n  checkpoint: {record['checkpoint']}")
+    return "\n".join(lines)
 
 
 @hydra.main(config_path=CONF, config_name="train", version_base="1.3")

@@ -31,13 +31,14 @@ import tempfile
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
+from deepsight.cache import clip_fingerprint as shared_clip_fingerprint
+from deepsight.config import from_dict
 from deepsight.cot.annotators import (
     Annotator,
     AnnotatorError,
@@ -188,15 +189,9 @@ def clip_hz(clip: Clip) -> float:
 
 
 def clip_fingerprint(clip: Path) -> str:
-    """Changes when the clip is re-collected: anno names and sizes, and meta.json. (Not
-    `Clip.fingerprint`, which reads mtimes: copying the data must not re-annotate it.)"""
-    h = hashlib.sha256()
-    for a in sorted((clip / "anno").glob("*.json.gz")):
-        h.update(f"{a.name}:{a.stat().st_size};".encode())
-    meta = clip / "meta.json"
-    if meta.is_file():
-        h.update(meta.read_bytes())
-    return h.hexdigest()[:16]
+    """Changes when the clip is re-collected, not when it is copied (no mtimes): copying the
+    data must not pay for re-annotation."""
+    return shared_clip_fingerprint(clip, ("anno",), mtimes=False)
 
 
 def _number(clip: Clip, frame: int, key: str) -> float:
@@ -407,32 +402,12 @@ class CotConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> CotConfig:
-        if isinstance(d, DictConfig):  # resolve ${paths.cache} and friends
-            d = OmegaConf.to_container(d, resolve=True)  # type: ignore[assignment]
-        top = _check_keys(cls, d, "cot")
-        if "chat" in top:
-            chat = _check_keys(ChatConfig, top["chat"], "cot.chat")
-            if "history_offsets" in chat:
-                chat["history_offsets"] = tuple(int(o) for o in chat["history_offsets"])
-            top["chat"] = ChatConfig(**chat)
-        if "filter" in top:
-            top["filter"] = FilterConfig(**_check_keys(FilterConfig, top["filter"], "cot.filter"))
-        cfg = cls(**top)
+        cfg = from_dict(cls, d, "cot")  # nested chat / filter records, unknown keys named
         if cfg.annotator not in ANNOTATORS:
             raise ValueError(f"cot.annotator must be one of {sorted(ANNOTATORS)}, got {cfg.annotator!r}")
         if cfg.on_reject not in ON_REJECT:
             raise ValueError(f"cot.on_reject must be one of {ON_REJECT}, got {cfg.on_reject!r}")
         return cfg
-
-
-def _check_keys(cls: type, d: Any, where: str) -> dict[str, Any]:
-    if not isinstance(d, Mapping):
-        raise ValueError(f"{where} must be a mapping, got {type(d).__name__}")
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - known)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown} (known: {', '.join(sorted(known))})")
-    return dict(d)
 
 
 ANNOTATORS = {"scene": lambda cfg: SceneLabelAnnotator(), "chat": lambda cfg: ChatAnnotator(cfg.chat)}

@@ -64,12 +64,6 @@ class Clip:
             raise ClipError(f"{p}: missing or unreadable image")
         return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
-    def fingerprint(self) -> str:
-        """Changes when the clip's frames change (count and annotation sizes/mtimes)."""
-        first, last = (self.path / "anno" / f"{i:05d}.json.gz" for i in (0, self.frames - 1))
-        parts = [self.name, str(self.frames)] + [f"{p.stat().st_size}:{p.stat().st_mtime_ns}" for p in (first, last)]
-        return "|".join(parts)
-
     def _check(self, frame: int) -> None:
         if not 0 <= frame < self.frames:
             raise ClipError(f"{self.path}: frame {frame} out of range (clip has {self.frames} frames)")

@@ -9,18 +9,17 @@ it from plain dicts (or OmegaConf nodes) and names any key it does not know.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+from deepsight.config import ConfigError, from_dict, to_plain
 
 BACKBONES = ("tiny", "qwen2_5_vl_3b")
 WORLD_MODES = ("features", "codes", "none")
 ACTION_SCHEMES = ("grid", "pixel_offset")
 
 
-class ConfigError(ValueError):
-    """A configuration value that cannot work; the message names the field."""
 
 
 @dataclass
@@ -159,8 +158,8 @@ class ActionTokenConfig:
     dt: float = 0.5
     x_min: float = -4.0
     x_max: float = 60.0
-    y_min: float = -20.0
-    y_max: float = 20.0
+    y_min: float = -20.25  # an odd number of cells: one is centred on y = 0 (straight ahead)
+    y_max: float = 20.25
     cell: float = 0.5
     offset_values: int = 511  # odd: offsets -(n//2) .. n//2
     offset_resolution: float = 0.25
@@ -206,36 +205,10 @@ class DeepSightConfig:
     def from_dict(cls, d: Mapping[str, Any]) -> DeepSightConfig:
         """From plain dicts or OmegaConf nodes: {model: {...}, world: {...}, actions, loss}.
         Missing groups take their defaults; unknown keys are an error that names them."""
-        d = _plain(d)
+        d = to_plain(d) or {}
         parts = {"model": ModelConfig, "world": WorldSpec, "actions": ActionTokenConfig,
                  "loss": LossWeights}
         unknown = set(d) - set(parts)
         if unknown:
             raise ConfigError(f"unknown config group(s) {sorted(unknown)}; expected {sorted(parts)}")
-        return cls(**{k: record(t, d.get(k) or {}, where=k) for k, t in parts.items() if k in d})
-
-
-def record(kind: type, d: Mapping[str, Any] | Any, where: str) -> Any:
-    """A config dataclass from a mapping (an instance passes through); unknown keys raise."""
-    if isinstance(d, kind):
-        return d
-    d = _plain(d)
-    names = {f.name for f in dataclasses.fields(kind)}
-    unknown = set(d) - names
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {sorted(unknown)}; known: {sorted(names)}")
-    return kind(**d)
-
-
-def _plain(d: Any) -> dict[str, Any]:
-    """OmegaConf nodes become plain containers (transformers' configs reject them too)."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(d, DictConfig):
-            return OmegaConf.to_container(d, resolve=True)  # type: ignore[return-value]
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        pass
-    if not isinstance(d, Mapping):
-        raise ConfigError(f"expected a mapping, got {type(d).__name__}: {d!r}")
-    return dict(d)
+        return cls(**{k: from_dict(t, d.get(k), k) for k, t in parts.items() if k in d})

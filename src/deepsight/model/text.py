@@ -21,14 +21,21 @@ def command_text(command: int) -> str:
     return COMMANDS[command]
 
 
-def _num(x: float, decimals: int) -> str:
-    s = f"{float(x):.{decimals}f}"
-    return "0" + s[2:] if s.startswith("-0") and float(s) == 0 else s  # no "-0.0"
+def _num(x: float, decimals: int, width: int = 2) -> str:
+    """Sign and zero-padded integer digits, so each digit keeps its place: 5.2 -> '+05.2',
+    -0.3 -> '-00.3', 12.36 -> '+12.4'. A model reading digits one by one (Qwen's tokenizer
+    and ours split them) then finds the tens digit at the same place in every number;
+    with free-width numbers a small model from scratch confuses 1.3 m/s with 13 m/s."""
+    limit = 10**width - 10**-decimals
+    v = round(min(max(float(x), -limit), limit), decimals)
+    s = f"{abs(v):0{width + 1 + decimals if decimals else width}.{decimals}f}"
+    return ("-" if v < 0 else "+") + s
 
 
 def ego_text(speed: float, acceleration: Sequence[float], target_point: Sequence[float], command: int,
              decimals: int = 1, past_waypoints: np.ndarray | None = None) -> str:
-    """'speed 5.2 m/s, acceleration 0.1 -0.3, target 12.4 -1.0, command follow lane.'"""
+    """'speed +05.2 m/s, acceleration +00.1 -00.3, target +12.4 -01.0, command follow lane.'
+    Values beyond +-99.9 are clamped (targets lie well inside)."""
     ax, ay = (_num(v, decimals) for v in acceleration)
     tx, ty = (_num(v, decimals) for v in target_point)
     s = f" speed {_num(speed, decimals)} m/s, acceleration {ax} {ay}, target {tx} {ty}, " \

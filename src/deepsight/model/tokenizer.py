@@ -27,7 +27,7 @@ from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig
 from deepsight.model.text import tokenizer_corpus
 
-TOKENIZER_VERSION = 1  # bump when the corpus or the training recipe changes
+TOKENIZER_VERSION = 2  # bump when the corpus or the training recipe changes
 
 PAD, EOS = "<|endoftext|>", "<|im_end|>"
 VISION = ("<|vision_start|>", "<|vision_end|>", "<|image_pad|>", "<|video_pad|>")  # Qwen's
@@ -131,7 +131,10 @@ def tiny_tokenizer(corpus: Sequence[str], vocab_size: int, specials: Sequence[st
     path = Path(cache_dir) / key / "tokenizer.json"
     if not path.exists():
         bpe = Tokenizer(models.BPE())
-        bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+        # digits one by one, as Qwen's own pre-tokenizer splits them: every number is then
+        # spelled with the same ten tokens instead of arbitrary multi-digit merges
+        bpe.pre_tokenizer = pre_tokenizers.Sequence([pre_tokenizers.Digits(individual_digits=True),
+                                                     pre_tokenizers.ByteLevel(add_prefix_space=False)])
         bpe.decoder = decoders.ByteLevel()
         trainer = trainers.BpeTrainer(vocab_size=len(specials) + vocab_size, special_tokens=list(specials),
                                       initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),

@@ -19,21 +19,12 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
+from deepsight.cache import TensorStore, clip_fingerprint, hash_weights
 from deepsight.data.clips import Clip
 from deepsight.data.samples import STEP, SampleKey
 from deepsight.model.deepsight import DeepSightModel
-from deepsight.targets.cache import TensorStore, clip_fingerprint
 
 log = logging.getLogger(__name__)
-
-
-def tower_fingerprint(model: DeepSightModel) -> str:
-    """Digest of the vision tower's weights (and so of what it computes)."""
-    h = hashlib.sha1()
-    for name, t in sorted(model.vlm.model.visual.state_dict().items()):
-        h.update(name.encode())
-        h.update(t.detach().cpu().contiguous().float().numpy().tobytes())
-    return h.hexdigest()[:16]
 
 
 @dataclass
@@ -63,7 +54,7 @@ class VisionFeatureCache:
         self.batch_images = batch_images
         m = model.cfg.model
         self.store = TensorStore(Path(cache_dir), {
-            "kind": "vision-features", "tower": tower_fingerprint(model), "backbone": m.backbone,
+            "kind": "vision-features", "tower": hash_weights(model.vlm.model.visual), "backbone": m.backbone,
             "image": [m.image_height, m.image_width], "normalise": "clip-mean-std",
         }, prefix="vision")
         self._loaded: dict[str, tuple[dict[tuple[str, int], int], torch.Tensor]] = {}

@@ -19,11 +19,12 @@ emergency vehicle 7 < ego 4.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from deepsight.config import from_dict
 from deepsight.sim.state import (
     BARRIER,
     CAR,
@@ -250,11 +251,7 @@ class BevConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> BevConfig:
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"sensors.bev: unknown keys {bad} (known: {sorted(known)})")
-        return cls(**d)
+        return from_dict(cls, d, "sensors.bev")
 
 
 def world_to_bev(points: np.ndarray, ego: Actor, cfg: BevConfig) -> np.ndarray:

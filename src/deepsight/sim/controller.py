@@ -18,10 +18,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
+from deepsight.config import from_dict
 from deepsight.sim.state import Control, Trajectory
 
 
@@ -66,12 +67,7 @@ class FollowerConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> FollowerConfig:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"follower config: unknown key(s) {unknown}; known: {sorted(known)}")
-        return cls(**d)
+        return from_dict(cls, d, "follower config")
 
 
 def desired_speed(waypoints: np.ndarray, dt: float = 0.5) -> float:

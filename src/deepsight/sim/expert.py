@@ -34,10 +34,11 @@ right of it):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
+from deepsight.config import from_dict
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.roads import LaneMap, RouteFrame
 from deepsight.sim.state import (
@@ -84,14 +85,7 @@ class ExpertConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ExpertConfig:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"expert config: unknown key(s) {unknown}; known: {sorted(known)}")
-        if "nudges" in d:
-            d["nudges"] = tuple(float(x) for x in d["nudges"])
-        return cls(**d)
+        return from_dict(cls, d, "expert config")
 
 
 @dataclass

@@ -30,11 +30,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from deepsight.config import from_dict
 from deepsight.sim.bev import (
     STOP_LINE_WIDTH,
     BevConfig,
@@ -121,11 +122,7 @@ class SensorConfig:
     @classmethod
     def from_dict(cls, d: dict) -> SensorConfig:
         """From a plain dict (e.g. OmegaConf.to_container of cfg.sensors); unknown keys are errors."""
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"sensors: unknown keys {bad} (known: {sorted(known)})")
-        return cls(**dict(d))
+        return from_dict(cls, d, "sensors")
 
 
 # ---------------------------------------------------------------- poses and projection

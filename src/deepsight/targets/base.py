@@ -7,25 +7,18 @@ It is frozen: `encode` runs in eval mode without gradients, in batches.
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
-import typing
-from collections.abc import Mapping
-from typing import Any, Protocol, TypeVar, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import cv2
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+
+from deepsight.cache import hash_weights, stable_hash  # noqa: F401 (re-exported)
+from deepsight.config import ConfigError, from_dict, to_plain  # noqa: F401 (re-exported)
 
 # DINOv3's LVD-1689M weights use the ImageNet statistics (its preprocessor config says so).
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
-
-
-class ConfigError(ValueError):
-    """A config key that is unknown, missing or out of range; the message names the key."""
 
 
 @runtime_checkable
@@ -36,60 +29,6 @@ class TargetEncoder(Protocol):
     def encode(self, images: np.ndarray) -> torch.Tensor: ...  # uint8 [N,H,W,3] -> [N,T,D] | [N,T]
 
     def fingerprint(self) -> str: ...
-
-
-def stable_hash(obj: Any, n: int = 16) -> str:
-    """A short hex digest of a JSON-able object that does not depend on dict order."""
-    blob = json.dumps(obj, sort_keys=True, default=str, separators=(",", ":")).encode()
-    return hashlib.blake2b(blob, digest_size=16).hexdigest()[:n]
-
-
-def hash_weights(module: torch.nn.Module) -> str:
-    """Digest of every parameter and buffer (names, dtypes, shapes and bytes)."""
-    h = hashlib.blake2b(digest_size=16)
-    for name, t in sorted(module.state_dict().items()):
-        t = t.detach().cpu().contiguous().reshape(-1)
-        h.update(f"{name}:{t.dtype}:{tuple(t.shape)}".encode())
-        h.update(t.view(torch.uint8).numpy().tobytes())  # byte view works for bf16 too
-    return h.hexdigest()
-
-
-T = TypeVar("T")
-
-
-def to_plain(cfg: Any) -> Any:
-    """OmegaConf nodes -> plain dicts/lists (resolved); anything else unchanged."""
-    if isinstance(cfg, DictConfig) or OmegaConf.is_config(cfg):
-        return OmegaConf.to_container(cfg, resolve=True)
-    return cfg
-
-
-def from_dict(cls: type[T], data: Mapping[str, Any] | None, where: str) -> T:
-    """Build dataclass `cls` from a (resolved) mapping; unknown keys are an error naming
-    `where.key`, missing keys take the dataclass default. Nested dataclass fields recurse."""
-    data = dict(to_plain(data) or {})
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(names)}")
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for name, value in data.items():
-        sub = _nested_dataclass(hints[name])
-        if sub is not None and isinstance(value, Mapping):
-            value = from_dict(sub, value, f"{where}.{name}")
-        elif isinstance(value, list):
-            value = tuple(value)
-        kwargs[name] = value
-    return cls(**kwargs)
-
-
-def _nested_dataclass(t: Any) -> type | None:
-    """The dataclass in a field type such as `Foo` or `Foo | None`, else None."""
-    for c in (t, *typing.get_args(t)):
-        if dataclasses.is_dataclass(c):
-            return c
-    return None
 
 
 def resolve_device(device: str) -> torch.device:

@@ -1,30 +1,17 @@
-"""On-disk caches of frozen-encoder outputs: per-clip tensor files under a content key.
+"""The world-target cache: frozen target-encoder outputs per clip, computed once.
 
-Generic part (reused for the frozen VLM vision-tower features):
-- `stable_hash(obj)`: short digest of a JSON-able description (the cache key).
-- `clip_fingerprint(clip_dir, subdirs)`: changes when the clip's frames change (frame count,
-  file names, sizes and mtimes in the given sub-folders, and meta.json).
-- `TensorStore(root, key_parts)`: one folder per key, one `.pt` file per item (a clip) named
-  by the item and its fingerprint; written atomically (temp file + rename, so a crash never
-  leaves a half file under the final name); a stale version of an item is removed when the
-  new one is written. A file that cannot be read is an error (`CacheError`) that names it
-  and how to rebuild it: deleting that file makes the next run recompute only that clip.
-  (We do not silently rebuild: a corrupt file after atomic writes means a disk problem or a
-  hand edit, which a person should see.)
-
-World targets: `WorldTargets(encoder, view_cfg, cache_dir)`; `prepare(index)` computes what
-is missing (one file per clip: [n_samples, F, T, D] fp16 features or [n_samples, F, T] int16
-codes, plus the frame list), `get(clip, frame)` only reads. Training never runs the encoder.
+`WorldTargets(encoder, view_cfg, cache_dir)`; `prepare(index)` computes what is missing
+(one file per clip: [n_samples, F, T, D] fp16 features or [n_samples, F, T] int16 codes,
+plus the frame list), `get(clip, frame)` only reads. Training never runs the encoder. The
+generic parts (keys, fingerprints, atomic tensor files) are deepsight.cache's.
 """
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 import time
 from collections import OrderedDict
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,87 +20,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from deepsight.cache import CacheError, TensorStore, clip_fingerprint, stable_hash  # noqa: F401 (re-exported)
 from deepsight.data.clips import Clip
-from deepsight.targets.base import TargetEncoder, stable_hash
+from deepsight.targets.base import TargetEncoder
 from deepsight.targets.views import TargetViews, ViewConfig, as_clip
 
 log = logging.getLogger(__name__)
-
-
-class CacheError(RuntimeError):
-    """A cache file that cannot be used; the message names it and the fix."""
-
-
-def clip_fingerprint(clip_dir: Path, subdirs: Iterable[str] = ("anno",)) -> str:
-    """Digest of the clip's frame files (names, sizes, mtimes) in `subdirs` and meta.json."""
-    clip_dir = Path(clip_dir)
-    entries: list[Any] = []
-    for sub in subdirs:
-        d = clip_dir / sub
-        files = sorted(os.scandir(d), key=lambda e: e.name) if d.is_dir() else []
-        stats = [(e.name, e.stat().st_size, e.stat().st_mtime_ns) for e in files if e.is_file()]
-        entries.append([sub, len(stats), stats])
-    meta = clip_dir / "meta.json"
-    if meta.is_file():
-        st = meta.stat()
-        entries.append(["meta.json", st.st_size, st.st_mtime_ns])
-    return stable_hash(entries)
-
-
-def atomic_save(obj: Any, path: Path) -> None:
-    """torch.save to `path` via a temp file in the same folder and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-class TensorStore:
-    """Per-item tensor files under `root/<prefix>-<key>/`; `key_parts` is written beside them
-    (manifest.json) so a person can see what a key folder holds."""
-
-    def __init__(self, root: Path, key_parts: dict[str, Any], prefix: str = "cache"):
-        self.key = stable_hash(key_parts)
-        self.dir = Path(root) / f"{prefix}-{self.key}"
-        self.key_parts = key_parts
-        self._manifest_written = False
-
-    def path(self, item: str, fingerprint: str) -> Path:
-        return self.dir / f"{item}-{fingerprint}.pt"
-
-    def load(self, item: str, fingerprint: str, mmap: bool = True) -> dict[str, torch.Tensor] | None:
-        """The item's tensors, or None when this version is not cached. mmap: large files are
-        paged in on use instead of read whole."""
-        p = self.path(item, fingerprint)
-        if not p.is_file():
-            return None
-        try:
-            data = torch.load(p, map_location="cpu", weights_only=True, mmap=mmap)
-            if not isinstance(data, dict):
-                raise TypeError(f"holds a {type(data).__name__}, not a dict of tensors")
-            return data
-        except Exception as e:  # any unreadable file: say which and how to rebuild
-            raise CacheError(f"{p}: corrupt cache file ({type(e).__name__}: {e}). Rebuild it: "
-                             f"rm '{p}' and rerun the same command (only this item is recomputed)") from e
-
-    def save(self, item: str, fingerprint: str, tensors: dict[str, torch.Tensor]) -> Path:
-        p = self.path(item, fingerprint)
-        if not self._manifest_written:
-            self.dir.mkdir(parents=True, exist_ok=True)
-            m = self.dir / "manifest.json"
-            if not m.is_file():
-                tmp = m.with_name(f".manifest.{os.getpid()}.tmp")
-                tmp.write_text(json.dumps(self.key_parts, indent=1, sort_keys=True, default=str))
-                os.replace(tmp, m)
-            self._manifest_written = True
-        atomic_save(tensors, p)
-        for old in p.parent.glob(f"{Path(item).name}-*.pt"):  # older versions of this item
-            if old != p and old.name[len(Path(item).name) + 1:-3].isalnum():
-                old.unlink(missing_ok=True)
-        return p
 
 
 @dataclass

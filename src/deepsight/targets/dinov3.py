@@ -164,8 +164,12 @@ class DinoV3Target:
 
     def fingerprint(self) -> str:
         if self._fingerprint is None:
+            # not the folder it was loaded from (_name_or_path), nor the library version:
+            # the same weights read from a moved cache must keep their cached targets
+            config = {k: v for k, v in self.model.config.to_dict().items()
+                      if k not in ("_name_or_path", "transformers_version")}
             self._fingerprint = stable_hash({
-                "model": "dinov3", "config": self.model.config.to_dict(), "image_size": self.image_size,
+                "model": "dinov3", "config": config, "image_size": self.image_size,
                 "mean": self.mean, "std": self.std, "weights": hash_weights(self.model)})
         return self._fingerprint
 

@@ -1,15 +1,10 @@
-"""Small, hand-made Bench2Drive result files in the real format.
-
-They are labelled synthetic everywhere they appear: the tests use them for the edge
-cases the published files do not have, and `make demo` scores them until the embedded
-world produces real closed-loop runs. No number made here is ever reported as a result.
-"""
+"""Hand-made Bench2Drive result records and metric_info.json bodies in the real format,
+for the edge cases the published files do not have. Test fixtures only: no number made
+here is ever reported as a result."""
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 from typing import Any
 
 from deepsight.metrics.bench2drive import INFRACTION_KEYS, penalty_factor
@@ -72,31 +67,3 @@ def metric_info(steps: int, speed: float = 8.0, oscillation: float = 0.0, dt: fl
             "rotation": [0.0, 0.0, 0.0],
         }
     return out
-
-
-def write_sample(folder: str | Path) -> tuple[Path, Path]:
-    """Write a labelled synthetic results folder and metric dir; returns (results, metric_dir)."""
-    folder = Path(folder)
-    results, metric_dir = folder / "results", folder / "metric"
-    results.mkdir(parents=True, exist_ok=True)
-    records = [
-        make_record(1, "ParkedObstacle", speeds=[95, 102, 99], junction_fraction=None),
-        make_record(2, "HardBreakRoute", infractions={"collisions_vehicle": ["synthetic collision"]}, speeds=[120, 130]),
-        make_record(3, "YieldToEmergencyVehicle", completion=60.0, speeds=[80]),
-        make_record(4, "VanillaSignalizedTurnEncounterRedLight", speeds=[70, 75], junction_fraction=0.4),
-        make_record(5, "HighwayCutIn", speeds=[110, 115, 5000]),
-    ]
-    for rec in records:
-        (results / f"{rec['route_id']}.json").write_text(json.dumps({"_checkpoint": {"records": [rec]}}, indent=2))
-        d = metric_dir / rec["save_name"]
-        d.mkdir(parents=True, exist_ok=True)
-        wobble = 6.0 if rec["route_id"].endswith("_2_rep0") else 0.0
-        (d / "metric_info.json").write_text(json.dumps(metric_info(200, oscillation=wobble)))
-    return results, metric_dir
-
-
-if __name__ == "__main__":
-    import sys
-
-    res, met = write_sample(sys.argv[1] if len(sys.argv) > 1 else "runs/sample")
-    print(f"synthetic results in {res}, metric logs in {met}")

@@ -1,0 +1,62 @@
+"""Config records from Hydra/YAML mappings: one way to build a dataclass from a dict.
+
+Every module's config is a dataclass whose YAML mirror lives in conf/. `from_dict` builds
+it from a mapping (or an OmegaConf node), recursing into nested dataclass fields, turning
+lists into tuples, and rejecting unknown keys with an error that names where they were.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+from omegaconf import DictConfig, OmegaConf
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config key that is unknown, missing or out of range; the message names the key."""
+
+
+def to_plain(cfg: Any) -> Any:
+    """OmegaConf nodes -> plain dicts/lists (resolved); anything else unchanged."""
+    if isinstance(cfg, DictConfig) or OmegaConf.is_config(cfg):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return cfg
+
+
+def from_dict(cls: type[T], data: Mapping[str, Any] | T | None, where: str) -> T:
+    """Dataclass `cls` from a mapping: missing keys take the defaults, unknown keys raise
+    ConfigError naming `where.key`; an instance of `cls` passes through."""
+    if isinstance(data, cls):
+        return data
+    data = to_plain(data)
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: expected a mapping, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}; known: {sorted(names)}")
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name, value in data.items():
+        sub = _nested_dataclass(hints[name])
+        if sub is not None and isinstance(value, Mapping):
+            value = from_dict(sub, value, f"{where}.{name}")
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _nested_dataclass(t: Any) -> type | None:
+    """The dataclass in a field type such as `Foo` or `Foo | None`, else None."""
+    for c in (t, *typing.get_args(t)):
+        if dataclasses.is_dataclass(c):
+            return c
+    return None
