@@ -9,6 +9,7 @@ import torch
 
 from deepsight.model.config import LossWeights
 from deepsight.model.deepsight import DeepSightModel, qwen2_5_vl_3b_config
+from deepsight.model.text import COMMANDS, EGO_DIM, ego_vector
 from deepsight.model.tokenizer import TokenIds, build_tokenizer
 from tests.test_model_common import CAMS, HIST, make_sample, tiny_cfg, tiny_model
 
@@ -55,6 +56,8 @@ def test_losses_match_transformers_own_forward(tmp_path):
         embeds = model.vlm.get_input_embeddings()(b.input_ids)
         q = model.world_queries.reshape(1, -1, 64).expand(3, -1, -1)
         embeds = embeds.masked_scatter(b.query_mask.unsqueeze(-1), q)  # queries written in, as stack.md says
+        ego = (b.input_ids == model.ids.ego_state).unsqueeze(-1)  # and the ego MLP's token
+        embeds = embeds.masked_scatter(ego, model.ego_mlp(b.ego))
         for kind, name in ((2, "traj"), (1, "cot")):
             labels = b.labels.masked_fill(b.label_kind != kind, -100)
             hf = model.vlm(input_ids=b.input_ids, inputs_embeds=embeds, attention_mask=b.attention_mask,
@@ -90,6 +93,30 @@ def test_trajectory_attends_to_the_queries(tmp_path):
     # causality: the first frame's features come before the changed query and do not move
     assert torch.allclose(after.world_pred[:, 0], before.world_pred[:, 0], atol=1e-6)
     assert not torch.allclose(after.world_pred[:, 1], before.world_pred[:, 1], atol=1e-4)
+
+
+def test_ego_state_token_carries_the_numbers(tmp_path):
+    model = tiny_model(tmp_path, world="none").eval()
+    b = batch_of(model)
+    assert ((b.input_ids == model.ids.ego_state).sum(1) == 1).all() and b.ego.shape == (3, EGO_DIM)
+    faster = replace(b, ego=b.ego.clone())
+    faster.ego[:, 0] += 0.5  # +5 m/s in the vector only; the ego text is unchanged
+    with torch.no_grad():
+        d = (model(faster).traj_logits - model(b).traj_logits).abs().max()
+    assert d > 1e-4
+    off = tiny_model(tmp_path, world="none", ego_embedding=False)
+    b_off = batch_of(off)
+    assert b_off.ego is None and not (b_off.input_ids == off.ids.ego_state).any() and not hasattr(off, "ego_mlp")
+    assert b_off.input_ids.shape[1] == b.input_ids.shape[1] - 1
+
+
+def test_ego_vector_scales_and_command():
+    v = ego_vector(5.0, [1.0, -2.5], [20.0, -4.0], 4)
+    assert v[:5].tolist() == pytest.approx([0.5, 0.2, -0.5, 1.0, -0.2])
+    onehot = v[5:]
+    assert onehot.sum() == 1 and onehot[sorted(COMMANDS).index(4)] == 1
+    with pytest.raises(ValueError, match="unknown RoadOption id 9"):
+        ego_vector(5.0, [0, 0], [0, 0], 9)
 
 
 def test_cached_vision_forward_equals_uncached(tmp_path):

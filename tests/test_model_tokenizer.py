@@ -5,6 +5,7 @@ from __future__ import annotations
 from transformers import PreTrainedTokenizerFast
 
 from deepsight.model.tokenizer import (
+    MARKERS,
     VISION,
     TokenIds,
     build_tokenizer,
@@ -75,4 +76,4 @@ def test_qwen_path_keeps_vision_ids_and_appends_ours(tmp_path):
     ids = TokenIds.resolve(tok, cfg)
     assert (ids.vision_start, ids.vision_end, ids.image_pad, ids.video_pad) == (28, 29, 30, 31)  # unchanged
     assert ids.pad == 26 and ids.world_start >= 32 and ids.action_first > ids.traj_end
-    assert len(tok) == 32 + 10 + 512
+    assert len(tok) == 32 + len(MARKERS) + 512

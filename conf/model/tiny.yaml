@@ -24,4 +24,5 @@ image_width: 140
 history_frames: 4
 text_decimals: 1
 ego_past_waypoints: false
+ego_embedding: true  # the ego numbers also as one embedded token: a from-scratch LLM cannot learn digit arithmetic in minutes
 max_cot_tokens: 48

@@ -63,6 +63,11 @@ class ModelConfig:
     history_frames: int = 4  # front camera at t-1 .. t-4 (0.5 s steps); 0 = none
     text_decimals: int = 1  # ego speed / acceleration / target point precision
     ego_past_waypoints: bool = False  # also write past_waypoints into the ego text
+    # Also feed the ego state as numbers: one <|ego_state|> token after the ego text whose
+    # embedding is an MLP of (speed, acceleration, target point, command). A pretrained LLM
+    # reads the numbers in the text (the paper's input); a tiny one trained from scratch for
+    # minutes cannot learn digit arithmetic, and without this ignores acceleration and target.
+    ego_embedding: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off
     prompt: str = "Drive: predict the future world, reason if needed, then plan 4 waypoints."
     # adaptive CoT (Sec. 3.3): off = no CoT span at all
     cot: bool = True

@@ -2,7 +2,8 @@
 
 One forward pass prefills everything (Eq. 1): images (current views and history) through
 the vision tower, the ego text, and the world queries Q_world [F, T, hidden] written into
-the input embeddings at their placeholder positions. Causal attention puts Eq. 6's order
+the input embeddings at their placeholder positions (with model.ego_embedding, also an MLP
+embedding of the ego numbers at <|ego_state|>: the tiny model's aid, off for the 3B). Causal attention puts Eq. 6's order
 into the sequence: the CoT span and the trajectory tokens come after, and attend to, the
 query positions. From the last hidden states:
 
@@ -48,6 +49,7 @@ from deepsight.model.processor import (
     DeepSightProcessor,
     ModelBatch,
 )
+from deepsight.model.text import EGO_DIM
 from deepsight.model.tokenizer import TokenIds, build_tokenizer
 
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
@@ -238,6 +240,9 @@ class DeepSightModel(nn.Module):
             q = torch.randn(w.frames, w.tokens_per_frame, hidden) * 0.02
             self.world_queries = nn.Parameter(q.to(vlm.dtype))  # [F, T, H]
             self.world_head = nn.Linear(hidden, w.dim).to(vlm.dtype)  # Eq. 2's projection to the targets
+        if cfg.model.ego_embedding:  # the ego numbers -> the <|ego_state|> token's embedding
+            self.ego_mlp = nn.Sequential(nn.Linear(EGO_DIM, hidden), nn.SiLU(),
+                                         nn.Linear(hidden, hidden)).to(vlm.dtype)
         if cfg.model.freeze_vision:
             self.vlm.model.visual.requires_grad_(False)
             self.vlm.model.visual.eval()
@@ -294,7 +299,7 @@ class DeepSightModel(nn.Module):
 
     def _embed(self, batch: ModelBatch, input_ids: torch.Tensor, image_embeds: torch.Tensor | None) -> torch.Tensor:
         """inputs_embeds [B, L, hidden]: token embeddings, image embeddings at <|image_pad|>,
-        the world queries at <|world_query|>."""
+        the world queries at <|world_query|>, the ego MLP's output at <|ego_state|>."""
         x = self.vlm.get_input_embeddings()(input_ids)
         if image_embeds is None:
             image_embeds = batch.image_embeds
@@ -308,6 +313,12 @@ class DeepSightModel(nn.Module):
         if self.cfg.world.mode == "features":
             q = self.world_queries.reshape(1, -1, x.shape[-1]).expand(x.shape[0], -1, -1)  # [B, F*T, H]
             x = x.masked_scatter((input_ids == self.ids.world_query).unsqueeze(-1), q.to(x.dtype))
+        if self.cfg.model.ego_embedding:
+            if batch.ego is None:
+                raise ValueError("model.ego_embedding is on but the batch has no ego vectors: build it with "
+                                 "this model's processor")
+            e = self.ego_mlp(batch.ego.to(x.dtype))  # [B, H], one <|ego_state|> per row
+            x = x.masked_scatter((input_ids == self.ids.ego_state).unsqueeze(-1), e)
         return x
 
     def _positions(self, input_ids: torch.Tensor, mm_types: torch.Tensor, grid: torch.Tensor,

@@ -4,13 +4,14 @@ One sequence per sample, all of it prefilled in one pass (Eq. 1), in Eq. 6's ord
 
     prompt  " cameras:" [<|vision_start|> <|image_pad|>*n <|vision_end|>] x V
             " history:" [the same] x history_frames       (front camera, t-1 .. t-4)
-            ego text (speed, acceleration, target point, command)
+            ego text (speed, acceleration, target point, command) [<|ego_state|>]
     world   features: <|world_start|> <|world_query|> x F*T <|world_end|>
             codes:    <|code_start|> | <|code_k|> x F*T <|code_end|>
     CoT     (cot on)  | <think> summary </think>   or   | <|cot_none|>   (cot None)
     traj    <|traj_start|> | a_1 .. a_A <|traj_end|>
 
-`|` marks where generation starts (`ModelBatch.prompt_lengths`): the first code token in
+`<|ego_state|>` (model.ego_embedding) is where the model writes an MLP embedding of the
+ego text's numbers. `|` marks where generation starts (`ModelBatch.prompt_lengths`): the first code token in
 codes mode, else the CoT span, else the first action token. Labels are -100 except the
 code tokens (world CE), the CoT span and the action tokens with the end token; markers that
 the grammar forces are neither labelled nor generated. `label_kind` says which loss each
@@ -34,7 +35,7 @@ from transformers import PreTrainedTokenizerBase
 
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig
-from deepsight.model.text import ego_text
+from deepsight.model.text import ego_text, ego_vector
 from deepsight.model.tokenizer import TokenIds
 
 PATCH, MERGE, TEMPORAL = 14, 2, 2  # Qwen2.5-VL's vision tower
@@ -61,6 +62,7 @@ class ModelBatch:
     image_grid_thw: torch.Tensor  # [N_images, 3] long, (1, H/14, W/14), batch order
     vision_tokens: list[int]  # merged vision tokens per sample (to split cached embeds)
     speed: torch.Tensor  # [B] float, m/s (the decode fallback needs it)
+    ego: torch.Tensor | None = None  # [B, EGO_DIM] float: ego_vector (model.ego_embedding)
     pixel_values: torch.Tensor | None = None  # [N_patches, 3*2*14*14] float
     image_embeds: torch.Tensor | None = None  # [sum(vision_tokens), hidden]: cached tower output
     labels: torch.Tensor | None = None  # [B, L] long, the token at target positions, else -100
@@ -142,14 +144,12 @@ class DeepSightProcessor:
             add([ids.vision_start])
             add([ids.image_pad] * self.tokens_per_image, mm=1)
             add([ids.vision_end])
-        past = _get(s, "past_waypoints", name, (4, 2)) if m.ego_past_waypoints else None
         try:
-            ego = ego_text(_scalar(s, "speed", name), _get(s, "acceleration", name, (2,)),
-                           _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)),
-                           m.text_decimals, past)
+            ego = ego_text(*self._ego_values(s, name), m.text_decimals,
+                           _get(s, "past_waypoints", name, (4, 2)) if m.ego_past_waypoints else None)
         except ValueError as e:
             raise SampleError(f"{name}: {e}") from e
-        add(self._encode(ego))
+        add(self._encode(ego) + ([ids.ego_state] if m.ego_embedding else []))
         prompt_len = None  # set where generation starts
         if w.mode == "features":
             add([ids.world_start] + [ids.world_query] * w.num_tokens + [ids.world_end])
@@ -196,6 +196,12 @@ class DeepSightProcessor:
             "clipped": clipped,
             "budget": _budget(seq, ids),
         }
+
+    @staticmethod
+    def _ego_values(s: dict[str, Any], name: str) -> tuple[float, np.ndarray, np.ndarray, int]:
+        """(speed, acceleration, target point, command) of a sample, checked."""
+        return (_scalar(s, "speed", name), _get(s, "acceleration", name, (2,)),
+                _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)))
 
     def _num_images(self, s: dict[str, Any], name: str) -> int:
         if "image_embeds" in s and "images" not in s:  # cached: count from the embeds
@@ -273,6 +279,8 @@ class DeepSightProcessor:
                                dtype=torch.float32),
             meta=[{"clip": s.get("clip"), "frame": s.get("frame")} for s in samples],
         )
+        if self.cfg.model.ego_embedding:  # the values were checked when the text was written
+            batch.ego = torch.from_numpy(np.stack([ego_vector(*self._ego_values(s, "")) for s in samples]))
         cached = ["image_embeds" in s for s in samples]
         if all(cached):
             batch.image_embeds = torch.cat([torch.as_tensor(s["image_embeds"]) for s in samples])

@@ -46,6 +46,21 @@ def ego_text(speed: float, acceleration: Sequence[float], target_point: Sequence
     return s
 
 
+EGO_SCALES = (10.0, 5.0, 5.0, 20.0, 20.0)  # speed m/s, acceleration m/s^2 (x, y), target m (x, y)
+EGO_DIM = len(EGO_SCALES) + len(COMMANDS)
+
+
+def ego_vector(speed: float, acceleration: Sequence[float], target_point: Sequence[float],
+               command: int) -> np.ndarray:
+    """The ego text's numbers for model.ego_embedding: [EGO_DIM] float32, the values over
+    rough scales of their range (speed / 10 m/s, ...) then the command one-hot."""
+    values = np.array([speed, *acceleration, *target_point], dtype=np.float64) / EGO_SCALES
+    onehot = np.zeros(len(COMMANDS))
+    command_text(command)  # validates the id
+    onehot[sorted(COMMANDS).index(command)] = 1.0
+    return np.concatenate([values, onehot]).astype(np.float32)
+
+
 # words the tiny tokenizer should see as whole tokens: scene cues and expert actions of
 # docs/data_format.md (the CoT annotator's vocabulary) and general driving words
 SCENE_WORDS = (

@@ -32,7 +32,7 @@ TOKENIZER_VERSION = 2  # bump when the corpus or the training recipe changes
 PAD, EOS = "<|endoftext|>", "<|im_end|>"
 VISION = ("<|vision_start|>", "<|vision_end|>", "<|image_pad|>", "<|video_pad|>")  # Qwen's
 MARKERS = ("<|world_start|>", "<|world_query|>", "<|world_end|>", "<|code_start|>", "<|code_end|>",
-           "<think>", "</think>", "<|cot_none|>", "<|traj_start|>", "<|traj_end|>")
+           "<think>", "</think>", "<|cot_none|>", "<|traj_start|>", "<|traj_end|>", "<|ego_state|>")
 
 
 def special_tokens(cfg: DeepSightConfig) -> list[str]:
@@ -63,6 +63,7 @@ class TokenIds:
     cot_none: int
     traj_start: int
     traj_end: int
+    ego_state: int
     action_first: int  # action tokens are contiguous: [action_first, action_first + n)
     action_count: int
     code_first: int | None  # codebook tokens (codes mode), contiguous
@@ -87,7 +88,7 @@ class TokenIds:
         codes = [f"<|code_{i}|>" for i in range(cfg.world.codebook_size or 0)] if cfg.world.mode == "codes" else []
         names = ("pad", "eos", "vision_start", "vision_end", "image_pad", "video_pad", "world_start",
                  "world_query", "world_end", "code_start", "code_end", "think_start", "think_end",
-                 "cot_none", "traj_start", "traj_end")
+                 "cot_none", "traj_start", "traj_end", "ego_state")
         return cls(**dict(zip(names, (one(t) for t in (PAD, EOS, *VISION, *MARKERS)), strict=True)),
                    action_first=block(acts), action_count=len(acts),
                    code_first=block(codes) if codes else None, code_count=len(codes), vocab_size=len(tok))

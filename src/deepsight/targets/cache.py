@@ -116,7 +116,7 @@ class WorldTargets:
                 rows = {f: i for i, f in enumerate(all_frames)}
                 self._loaded.pop(path, None)
             self._files[path] = (item, fp, rows)
-            bar.set_postfix(computed=stats.samples_computed)
+            bar.set_postfix(computed=stats.samples_computed, refresh=False)
         stats.seconds = time.perf_counter() - t0
         log.info("%s (cache %s)", stats, self.store.dir)
         return stats

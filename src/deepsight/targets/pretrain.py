@@ -341,7 +341,7 @@ def train_dino(cfg: DinoV3EncoderConfig, images: np.ndarray,
                         # sharp per sample (low) yet spread over prototypes (high): not collapsed
                         "teacher_entropy": float(-(t_prob * t_prob.clamp_min(1e-12).log()).sum(-1).mean()),
                         "batch_entropy": float(-(mean_prob * mean_prob.clamp_min(1e-12).log()).sum())})
-        bar.set_postfix(loss=f"{history[-1]['loss']:.3f}")
+        bar.set_postfix(loss=f"{history[-1]['loss']:.3f}", refresh=False)
     return teacher, history
 
 
@@ -443,7 +443,7 @@ def train_vqvae(cfg: VQVAEConfig, images: np.ndarray, progress: bool = True) -> 
         used = int(out["codes"].unique().numel())
         history.append({"step": step, "loss": out["loss"].item(), "rec": out["rec_loss"].item(),
                         "commit": out["commit_loss"].item(), "codes_in_batch": used, "restarted": restarted})
-        bar.set_postfix(rec=f"{history[-1]['rec']:.4f}", codes=used)
+        bar.set_postfix(rec=f"{history[-1]['rec']:.4f}", codes=used, refresh=False)
     return model.eval(), history
 
 
