@@ -127,3 +127,21 @@ def test_gpu_trainers_compose_and_fsdp_wraps_qwen_layers(trainer):
         assert isinstance(kwargs["strategy"], FSDPStrategy)
         names = {c.__name__ for c in kwargs["strategy"].kwargs["auto_wrap_policy"]._module_classes}
         assert names == {"Qwen2_5_VLDecoderLayer", "Qwen2_5_VLVisionBlock"}
+
+
+def test_cli_multirun_sweeps_rows_and_seeds(tmp_path, sim_clips):
+    """`python -m deepsight.train -m ...` as a user runs a sweep: one job per (row, seed),
+    each in runs/train/<row>/seed<seed>/ with its results.json."""
+    import subprocess
+    import sys
+
+    args = [sys.executable, "-m", "deepsight.train", "-m", "+ablation=no_wm_no_cot,baseline", "seed=0,1",
+            f"paths.clips={sim_clips}", f"paths.cache={tmp_path / 'cache'}", f"paths.runs={tmp_path}",
+            "logger=csv", *TINY, "trainer.max_steps=2"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    recs = {p.parent.parent.name + "/" + p.parent.name: json.loads(p.read_text())
+            for p in (tmp_path / "train").glob("*/seed*/results.json")}
+    assert sorted(recs) == ["baseline/seed0", "baseline/seed1", "no_wm_no_cot/seed0", "no_wm_no_cot/seed1"]
+    assert {r["seed"] for r in recs.values()} == {0, 1} and all(r["global_step"] == 2 for r in recs.values())
+    assert recs["baseline/seed0"]["hydra"]["choices"]["ablation"] == "baseline"
