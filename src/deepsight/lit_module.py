@@ -32,6 +32,7 @@ class DeepSightLitModule(L.LightningModule):
         self.total_steps = max(1, total_steps)
         self.decode_val = decode_val
         self._val: dict[str, list] = {}
+        self.decode_failures: dict[str, int] = {}  # reason -> count, of the last validation
         self.start_step = 0  # > 0 when the run resumed from a checkpoint
 
     def on_train_start(self) -> None:
@@ -47,6 +48,7 @@ class DeepSightLitModule(L.LightningModule):
 
     def on_validation_epoch_start(self) -> None:
         self._val = {"l2": [], "l2_cv": [], "fail": []}
+        self.decode_failures = {}
 
     def validation_step(self, batch: Any, batch_idx: int) -> None:
         out = self.model(batch)
@@ -62,6 +64,9 @@ class DeepSightLitModule(L.LightningModule):
         self._val["l2"].append(l2_errors(pred, gt))
         self._val["l2_cv"].append(l2_errors(constant_velocity(batch.speed.cpu().numpy()), gt))
         self._val["fail"] += [not p.ok for p in preds]
+        for p in preds:
+            if not p.ok:
+                self.decode_failures[p.reason] = self.decode_failures.get(p.reason, 0) + 1
 
     def on_validation_epoch_end(self) -> None:
         if not self._val.get("l2"):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -186,7 +187,9 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     elif cfg.ckpt_path:
         resume = str(cfg.ckpt_path)
     t = time.perf_counter()
-    trainer.fit(lit, datamodule=dm, ckpt_path=resume)
+    with warnings.catch_warnings():  # the frozen vision tower is in eval mode by design
+        warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode")
+        trainer.fit(lit, datamodule=dm, ckpt_path=resume)
     timing["fit_s"] = time.perf_counter() - t
     last = run_dir / "checkpoints" / "last.ckpt"
     trainer.save_checkpoint(last)  # the final state (save_last only runs after a validation)
@@ -202,6 +205,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "start_step": lit.start_step,
         "checkpoint": str(last),
         "best_checkpoint": str(ckpt.best_model_path or ""),
+        "decode_failures": lit.decode_failures,  # why generations were malformed, on the last validation
         "parameters": model.count_parameters(),
         "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
         "data": {"clips": len(clips), "rejected_clips": rejected, "train_samples": len(dm.train_keys),
@@ -231,6 +235,8 @@ def summary(record: dict[str, Any], path: Path) -> str:
         lines.append(f"  val L2 (m): {horizons}  avg {m['val/l2_avg']:.3f} vs constant velocity "
                      f"{m['val/l2_cv_avg']:.3f} (ratio {m['val/l2_ratio_to_cv']:.2f}); "
                      f"decode failures {int(m['val/decode_failures'])} of {int(m['val/samples'])}")
+    for reason, n in sorted(record.get("decode_failures", {}).items(), key=lambda kv: -kv[1]):
+        lines.append(f"    decode failure x{n}: {reason}")
     losses = "  ".join(f"{k.removeprefix('val/loss_')} {v:.3f}" for k, v in m.items() if k.startswith("val/loss_"))
     lines.append(f"  val losses: {losses}")
     lines.append(f"  results: {path}\n  checkpoint: {record['checkpoint']}")
