@@ -100,7 +100,9 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     results_path = run_dir / "results.json"
     if results_path.is_file() and not cfg.overwrite and cfg.ckpt_path is None:
         log.info("%s exists: this run finished before (overwrite=true trains again)", results_path)
-        return json.loads(results_path.read_text())
+        record = json.loads(results_path.read_text())
+        print(summary(record, results_path))
+        return record
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     L.seed_everything(cfg.seed, workers=True)
