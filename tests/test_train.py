@@ -131,12 +131,13 @@ def test_gpu_trainers_compose_and_fsdp_wraps_qwen_layers(trainer):
 
 
 def test_cli_multirun_sweeps_rows_and_seeds(tmp_path, sim_clips):
-    """`python -m deepsight.train -m ...` as a user runs a sweep: one job per (row, seed),
+    """`python -m deepsight.train -m ...` as a user runs a sweep (a glob over conf/ablation
+    as in sweeps/README.md): one job per (row, seed),
     each in runs/train/<row>/seed<seed>/ with its results.json."""
     import subprocess
     import sys
 
-    args = [sys.executable, "-m", "deepsight.train", "-m", "+ablation=no_wm_no_cot,baseline", "seed=0,1",
+    args = [sys.executable, "-m", "deepsight.train", "-m", "+ablation=glob([no_wm_no_cot,base*])", "seed=0,1",
             f"paths.clips={sim_clips}", f"paths.cache={tmp_path / 'cache'}", f"paths.runs={tmp_path}",
             "logger=csv", *TINY, "trainer.max_steps=2"]
     done = subprocess.run(args, capture_output=True, text=True, timeout=600)
