@@ -3,14 +3,36 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("DEEPSIGHT_SHARED", ROOT.parent / "shared"))
 
 os.environ.setdefault("WANDB_MODE", "disabled")
+
+
+@contextmanager
+def one_thread() -> Iterator[None]:
+    """Run torch on one thread: on a shared, busy 2-core machine two OpenMP threads spin
+    against other jobs and small models run several times slower (measured 5-10x)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+
+
+@pytest.fixture
+def single_thread() -> Iterator[None]:
+    """`pytestmark = pytest.mark.usefixtures("single_thread")`: one_thread for a whole module."""
+    with one_thread():
+        yield
 
 
 def shared_path(*parts: str) -> Path:

@@ -6,7 +6,6 @@ cells) builds in well under a second and keeps every test to a few seconds on 2 
 
 from __future__ import annotations
 
-from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -44,18 +43,6 @@ def tiny_cfg(tmp: Path, world: str = "features", cot: bool = True, scheme: str =
 def tiny_model(tmp: Path, seed: int = 0, **kw: object) -> DeepSightModel:
     torch.manual_seed(seed)
     return DeepSightModel.from_config(tiny_cfg(tmp, **kw))
-
-
-@contextmanager
-def one_thread():
-    """Run torch on one thread: on a shared, busy 2-core machine two OpenMP threads spin
-    against other jobs and small models run several times slower (measured 5-10x)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
 
 
 def make_sample(i: int, cfg: DeepSightConfig, rng: np.random.Generator | None = None,

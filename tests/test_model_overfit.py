@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from tests.test_model_common import make_sample, one_thread, tiny_model
+from tests.conftest import one_thread
+from tests.test_model_common import make_sample, tiny_model
 
 
 @pytest.mark.parametrize("world", ["features", "codes"])

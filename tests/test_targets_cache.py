@@ -20,14 +20,7 @@ from deepsight.targets.synthetic import write_clip
 from deepsight.targets.views import TargetViews, ViewConfig, ViewError
 from deepsight.targets.vqvae import VQVAE, VQVAEConfig, VQVAETarget
 
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny tensors on a shared 2-core machine: one thread avoids OpenMP oversubscription
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("single_thread")  # tiny tensors: one thread is faster here
 
 
 @pytest.fixture(scope="module")

@@ -22,13 +22,7 @@ from deepsight.targets.vqvae import VQVAE, Codebook, VQVAEConfig, VQVAETarget
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny tensors on a shared 2-core machine: one thread avoids OpenMP oversubscription
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("single_thread")  # tiny tensors: one thread is faster here
 
 
 def images(n: int = 6, size: int = 96, seed: int = 0) -> np.ndarray:

@@ -45,13 +45,7 @@ TINY_VQ = ["world=vae", "world.encoder.image_size=32", "world.encoder.downsample
            "world.encoder.pretrain.max_images=60", "world.encoder.pretrain.restart_every=3"]
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny tensors on a shared 2-core machine: one thread avoids OpenMP oversubscription
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("single_thread")  # tiny tensors: one thread is faster here
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ import math
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from deepsight.data.clips import open_clip
 from deepsight.targets.base import ConfigError
@@ -28,13 +27,7 @@ GEOM = BevGeometry(meters_per_pixel=0.5, ego_row=64, ego_col=64, size=(128, 128)
 RED = (255, 0, 0)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    # tiny tensors on a shared 2-core machine: one thread avoids OpenMP oversubscription
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("single_thread")  # tiny tensors: one thread is faster here
 
 
 def pixel_of(world_xy: tuple[float, float], pose: tuple[float, float, float]) -> tuple[float, float]:
