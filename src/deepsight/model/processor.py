@@ -11,10 +11,10 @@ One sequence per sample, all of it prefilled in one pass (Eq. 1), in Eq. 6's ord
     traj    <|traj_start|> | a_1 .. a_A <|traj_end|>
 
 `<|ego_state|>` (model.ego_embedding) is where the model writes an MLP embedding of the
-ego text's numbers. `|` marks where generation starts (`ModelBatch.prompt_lengths`): the first code token in
-codes mode, else the CoT span, else the first action token. Labels are -100 except the
-code tokens (world CE), the CoT span and the action tokens with the end token; markers that
-the grammar forces are neither labelled nor generated. `label_kind` says which loss each
+ego text's numbers. `|` marks where generation starts (`ModelBatch.prompt_lengths`): the
+first code token in codes mode, else the CoT span, else the first action token. Labels
+are -100 except the code tokens (world CE), the CoT span and the action tokens with the end
+token; markers that the grammar forces are neither labelled nor generated. `label_kind` says which loss each
 target feeds. Sequences are left-padded, in training and generation alike.
 
 Images are resized to (image_height, image_width) and cut into Qwen2.5-VL's patch layout
@@ -144,8 +144,10 @@ class DeepSightProcessor:
             add([ids.vision_start])
             add([ids.image_pad] * self.tokens_per_image, mm=1)
             add([ids.vision_end])
+        values = (_scalar(s, "speed", name), _get(s, "acceleration", name, (2,)),
+                  _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)))
         try:
-            ego = ego_text(*self._ego_values(s, name), m.text_decimals,
+            ego = ego_text(*values, m.text_decimals,
                            _get(s, "past_waypoints", name, (4, 2)) if m.ego_past_waypoints else None)
         except ValueError as e:
             raise SampleError(f"{name}: {e}") from e
@@ -195,13 +197,8 @@ class DeepSightProcessor:
             "truncated": truncated,
             "clipped": clipped,
             "budget": _budget(seq, ids),
+            "ego": ego_vector(*values) if m.ego_embedding else None,
         }
-
-    @staticmethod
-    def _ego_values(s: dict[str, Any], name: str) -> tuple[float, np.ndarray, np.ndarray, int]:
-        """(speed, acceleration, target point, command) of a sample, checked."""
-        return (_scalar(s, "speed", name), _get(s, "acceleration", name, (2,)),
-                _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)))
 
     def _num_images(self, s: dict[str, Any], name: str) -> int:
         if "image_embeds" in s and "images" not in s:  # cached: count from the embeds
@@ -279,8 +276,8 @@ class DeepSightProcessor:
                                dtype=torch.float32),
             meta=[{"clip": s.get("clip"), "frame": s.get("frame")} for s in samples],
         )
-        if self.cfg.model.ego_embedding:  # the values were checked when the text was written
-            batch.ego = torch.from_numpy(np.stack([ego_vector(*self._ego_values(s, "")) for s in samples]))
+        if self.cfg.model.ego_embedding:
+            batch.ego = torch.from_numpy(np.stack([q["ego"] for q in seqs]))
         cached = ["image_embeds" in s for s in samples]
         if all(cached):
             batch.image_embeds = torch.cat([torch.as_tensor(s["image_embeds"]) for s in samples])
