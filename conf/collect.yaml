@@ -14,6 +14,21 @@ max_routes: null        # the first N routes, taken round-robin over scenario ty
 max_steps: null         # cap on steps per route (null: until the route ends)
 jpeg_quality: 85        # Bench2Drive stores q20 at 1600x900; at 140x84 that is mostly artefacts
 png_compression: 1      # bev_semantic PNGs (lossless at any level; 1 is fast)
+# DAgger: a trained run (folder or .ckpt) drives and the expert labels every state it
+# visits with its plan (anno `expert_plan`); null: the expert drives
+driver: null
+# DART-style noise on the executed control (deepsight.sim.noise.NoiseConfig); the label
+# each frame keeps is the expert's plan (anno `expert_plan`), so the data show recoveries
+noise:
+  enabled: false
+  rate_hz: 0.25         # episodes per second
+  duration_s: [0.5, 1.5]
+  steer: 0.12           # max |steer offset|
+  longitudinal_prob: 0.4
+  brake: 0.4
+  throttle: 0.5
+  warmup_s: 3.0         # the pull-away from rest stays clean
+  seed: 0
 
 hydra:
   job:

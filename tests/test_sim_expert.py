@@ -69,9 +69,9 @@ def test_expert_trajectory_and_actions() -> None:
 @pytest.mark.parametrize("scenario", ["HighwayCutIn", "InvadingTurn", "EnterActorFlow"])
 def test_expert_solves_what_constant_speed_fails(scenario: str) -> None:
     route = RouteSpec(2, scenario, 2, 2)
-    expert, _ = drive(ExpertAgent(), route, World())
+    expert, _, _ = drive(ExpertAgent(), route, World())
     assert is_success(expert), expert["infractions"]
-    const, _ = drive(ConstantSpeedAgent(), route, World())
+    const, _, _ = drive(ConstantSpeedAgent(), route, World())
     assert not is_success(const)
 
 
@@ -80,7 +80,7 @@ def test_expert_every_scenario_type() -> None:
     failed = []
     for name in sorted(SCENARIOS):
         for seed in (11, 12):
-            rec, _ = drive(ExpertAgent(), RouteSpec(seed, name, seed, seed % 5), World())
+            rec, _, _ = drive(ExpertAgent(), RouteSpec(seed, name, seed, seed % 5), World())
             if not is_success(rec):
                 failed.append((name, seed, {k: v for k, v in rec["infractions"].items() if v}))
     assert not failed, failed

@@ -170,7 +170,7 @@ def test_efficiency_messages_and_traffic_signs_meta() -> None:
 
 def test_perfect_needs_no_message_at_all() -> None:
     w = World()
-    rec, _ = drive(ExpertAgent(), RouteSpec(1, "HardBreakRoute", 1, 0), w)
+    rec, _, _ = drive(ExpertAgent(), RouteSpec(1, "HardBreakRoute", 1, 0), w)
     assert rec["status"] == "Completed" and rec["num_infractions"] > 0  # efficiency messages
     for v in w.monitor.events.values():
         v.clear()

@@ -148,7 +148,7 @@ def test_sensors_are_called_only_for_requested_names() -> None:
 
 def test_metric_info_is_bench2drives(tmp_path: Path) -> None:
     w = World()
-    rec, steps = drive(ConstantSpeedAgent(), RouteSpec(1, "HardBreakRoute", 1, 0), w, max_steps=60)
+    rec, steps, _ = drive(ConstantSpeedAgent(), RouteSpec(1, "HardBreakRoute", 1, 0), w, max_steps=60)
     info = w.metric_info()
     assert list(info) == [str(i) for i in range(steps)]
     for step in info.values():
@@ -200,7 +200,7 @@ def test_scene_labels_see_the_scenario() -> None:
 def test_scripted_agent_hook() -> None:
     agent = ScriptedAgent(lambda obs, k: Control(throttle=0.4 if k < 10 else 0.0, brake=0.0 if k < 10 else 1.0))
     w = World()
-    _, steps = drive(agent, RouteSpec(1, "HardBreakRoute", 1, 0), w, max_steps=30)
+    _, steps, _ = drive(agent, RouteSpec(1, "HardBreakRoute", 1, 0), w, max_steps=30)
     assert steps == 30 and agent.step == 30 and w.ego_speed == 0.0
 
 

@@ -11,3 +11,4 @@ clips: ???
 # real-data issue; until then treat it as documented, not verified.
 theta_offset: -1.5707963267948966
 collect_if_missing: false
+labels: future  # Bench2Drive clips have no expert_plan: the recorded future positions

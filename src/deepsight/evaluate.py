@@ -1,6 +1,7 @@
 """Closed-loop evaluation in the embedded world, scored exactly as Bench2Drive scores.
 
-    python -m deepsight.evaluate agent=expert routes=dev10 [workers=2] [out=DIR] [sim.route_timeout_s=...]
+    python -m deepsight.evaluate agent=expert routes=dev10 [workers=2] [out=DIR] [video=worst|all|none]
+    python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=eval
 
 Runs every route of the set (a process pool of `workers`, tqdm progress), writing what a
 Bench2Drive evaluation writes into `out` (default: the Hydra run dir,
@@ -8,11 +9,17 @@ runs/evaluate/<time>/):
 
     results/RouteScenario_<id>_rep0.json     {"_checkpoint": {"records": [record]}}
     metric/<save_name>/metric_info.json      the per-step comfort log
+    metric/<save_name>/trace.jsonl           per step: ego pose, applied control, new infractions
+    metric/<save_name>/route.json            the route (scenario, seed, weather) for replays
+    metric/<save_name>/predictions.jsonl     model agents: per replan the plan, CoT, latency
+    metric/<save_name>/agent.json            model agents: replans, decode failures, CoT count
     merged.json                              `merge_records` of all records
     metrics.json                             every figure (`Bench2DriveMetrics.to_dict`)
     failures.json                            routes that raised, with their errors (if any)
 
-then prints `format_table`. Resumable: a route whose result file exists is skipped (and
+then prints `format_table` (and, for model agents, decode failures, CoT trigger rate and
+latency per replan, also under "agent" in metrics.json) and writes MP4 replays of the
+three worst routes into videos/ (`video=worst|all|none`, `deepsight.sim.replay`). Resumable: a route whose result file exists is skipped (and
 said so). A route whose run raises is reported with its error and counts as missing (0 in
 DS/RC, a failure in SR), never silently dropped.
 
@@ -24,12 +31,13 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import sys
 import time
 import traceback
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,8 +51,9 @@ from deepsight.metrics.bench2drive import (
     load_results,
     merge_records,
 )
+from deepsight.runinfo import write_json_atomic
 from deepsight.sim.agents import Agent
-from deepsight.sim.records import result_path, route_id, write_route
+from deepsight.sim.records import metric_info_path, result_path, route_id, write_route
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.world import World, WorldConfig
 
@@ -65,31 +74,75 @@ class RouteRun:
     steps: int = 0
     seconds: float = 0.0
     error: str = ""
+    agent_stats: dict | None = None  # what a model agent's finish() reported (agent.json)
 
 
-def drive(agent: Agent, route: RouteSpec, world: World, max_steps: int | None = None) -> tuple[dict, int]:
+def drive(agent: Agent, route: RouteSpec, world: World, max_steps: int | None = None) -> tuple[dict, int, list[dict]]:
     """Drive `agent` over `route` in `world` until a criterion ends it (or `max_steps`):
-    (the route's Bench2Drive record, steps driven)."""
+    (the route's Bench2Drive record, steps driven, the per-step trace).
+
+    The trace has one entry per step: the ego pose and speed the agent saw, the control
+    the world applied in response and the infraction messages that step added. The world
+    is deterministic, so re-applying the controls reproduces the drive (`deepsight.sim.replay`).
+    """
     obs = world.reset(route, render=sorted(agent.sensors))
     agent.reset(route, world.geometry)
-    steps = 0
+    steps, trace = 0, []
+    seen = {k: 0 for k in world.monitor.events}
     while not world.done:
         if max_steps is not None and steps >= max_steps:
             world.finish("Failed")
             break
+        ego = obs.ego
         obs = world.step(agent.act(obs))
+        c = world.control
+        new = []
+        for k, msgs in world.monitor.events.items():
+            new += [{"key": k, "message": m} for m in msgs[seen[k]:]]
+            seen[k] = len(msgs)
+        trace.append({"frame": steps, "t": round(steps * world.cfg.dt, 3), "x": round(ego.x, 4),
+                      "y": round(ego.y, 4), "yaw": round(ego.yaw, 5), "speed": round(ego.speed, 3),
+                      "throttle": c.throttle, "steer": c.steer, "brake": c.brake, "infractions": new})
         steps += 1
-    return world.record(), steps
+    return world.record(), steps, trace
+
+
+def trace_path(out_dir: str | Path, route: RouteSpec) -> Path:
+    """`metric/<save_name>/trace.jsonl`: one line per step (`drive`)."""
+    return metric_info_path(out_dir, route).with_name("trace.jsonl")
+
+
+def predictions_path(out_dir: str | Path, route: RouteSpec) -> Path:
+    """`metric/<save_name>/predictions.jsonl`: one line per replan of a model agent."""
+    return metric_info_path(out_dir, route).with_name("predictions.jsonl")
+
+
+def write_jsonl(path: Path, rows: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text("".join(json.dumps(r, separators=(",", ":")) + "\n" for r in rows))
+    tmp.replace(path)
 
 
 def run_route(agent: Agent, route: RouteSpec, world: World, out_dir: str | Path,
               max_steps: int | None = None) -> RouteRun:
-    """`drive`, then write the route's result and metric_info files under `out_dir`."""
+    """`drive`, then write the route's files under `out_dir`: trace.jsonl, the agent's
+    predictions.jsonl and agent.json (agents with `finish()`), metric_info and, last,
+    the result (its presence marks the route finished)."""
     t0 = time.perf_counter()
-    record, steps = drive(agent, route, world, max_steps)
+    record, steps, trace = drive(agent, route, world, max_steps)
+    write_jsonl(trace_path(out_dir, route), trace)
+    write_json_atomic(trace_path(out_dir, route).with_name("route.json"), asdict(route))
+    stats = None
+    finish = getattr(agent, "finish", None)
+    if callable(finish):  # a model agent: its per-replan log and counters
+        report = finish()
+        write_jsonl(predictions_path(out_dir, route), report.pop("predictions", []))
+        stats = report
+        write_json_atomic(predictions_path(out_dir, route).with_name("agent.json"), report)
     write_route(out_dir, route, record, world.metric_info())
     return RouteRun(route, record["status"], float(record["scores"]["score_composed"]), steps,
-                    time.perf_counter() - t0)
+                    time.perf_counter() - t0, agent_stats=stats)
 
 
 # The worker processes inherit these (fork) or receive them once (spawn initializer).
@@ -114,7 +167,9 @@ def _make_world(agent: Agent) -> World:
 
 def _run_one(route: RouteSpec) -> RouteRun:
     try:
-        agent = _WORKER["factory"]()
+        if "agent" not in _WORKER:  # once per worker process: a model agent loads its run once
+            _WORKER["agent"] = _WORKER["factory"]()
+        agent = _WORKER["agent"]
         return run_route(agent, route, _make_world(agent), _WORKER["out_dir"], _WORKER["max_steps"])
     except Exception as e:  # reported per route by the parent, never dropped
         return RouteRun(route, error=f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}")
@@ -160,6 +215,7 @@ def evaluate_agent(
     if todo:
         bar = tqdm(total=len(todo), desc="routes", unit="route", disable=not progress, file=sys.stderr)
         if workers <= 1 or len(todo) == 1:
+            _WORKER.clear()
             _init_worker(agent_factory, world_cfg, sensors_cfg, str(out), max_steps)
             for r in todo:
                 runs.append(_run_one(r))
@@ -167,6 +223,7 @@ def evaluate_agent(
         else:
             method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
             ctx = multiprocessing.get_context(method)
+            _WORKER.clear()
             if method == "fork":
                 _WORKER["factory"] = agent_factory  # inherited: any callable works
                 init_args = (None, world_cfg, sensors_cfg, str(out), max_steps)
@@ -207,9 +264,75 @@ def score(routes: list[RouteSpec], out_dir: str | Path, title: str = "") -> Benc
     metrics = compute_metrics(results, expected_routes=len(routes), metric_dir=out / "metric")
     if extra:
         metrics.notes.append(f"{len(extra)} result files in {out / 'results'} are not in this route set and were not scored: {extra[:5]}")
-    (out / "metrics.json").write_text(json.dumps(metrics.to_dict(), indent=2))
+    body = metrics.to_dict()
+    agent = agent_summary(routes, out)
+    if agent is not None:
+        body["agent"] = agent
+    (out / "metrics.json").write_text(json.dumps(body, indent=2))
     print(format_table(metrics, title=title or f"Bench2Drive metrics ({out})"))
+    if agent is not None:
+        print(format_agent(agent))
     return metrics
+
+
+def agent_summary(routes: list[RouteSpec], out_dir: str | Path) -> dict | None:
+    """A model agent's figures over the routes (from each route's agent.json and
+    predictions.jsonl): replans, decode failures by reason, CoT trigger rate, latency per
+    replan (mean, p95). None when no route has an agent.json (privileged agents)."""
+    reports, latencies = [], []
+    for r in routes:
+        f = predictions_path(out_dir, r).with_name("agent.json")
+        if f.is_file() and result_path(out_dir, r).is_file():
+            reports.append(json.loads(f.read_text()))
+            with predictions_path(out_dir, r).open() as fh:
+                latencies += [json.loads(line)["latency_s"] for line in fh if line.strip()]
+    if not reports:
+        return None
+    import numpy as np
+
+    replans = sum(int(x["replans"]) for x in reports)
+    failures: dict[str, int] = {}
+    for x in reports:
+        for reason, n in x.get("decode_failures", {}).items():
+            failures[reason] = failures.get(reason, 0) + int(n)
+    cot = sum(int(x.get("cot_fired", 0)) for x in reports)
+    lat = np.asarray(latencies, float)
+    return {
+        "routes": len(reports),
+        "replans": replans,
+        "decode_failures": sum(failures.values()),
+        "decode_failure_reasons": failures,
+        "decode_fallback": reports[0].get("fallback", ""),
+        "cot_fired": cot,
+        "cot_trigger_rate": cot / replans if replans else None,
+        "latency_s": {"mean": float(lat.mean()) if len(lat) else None,
+                      "p95": float(np.percentile(lat, 95)) if len(lat) else None, "n": int(len(lat))},
+        "latency_parts_s": _mean_parts(reports),
+    }
+
+
+def _mean_parts(reports: list[dict]) -> dict[str, float]:
+    """Replan-weighted mean of each latency part (vision, prefill, decode, ...)."""
+    tot: dict[str, float] = {}
+    n = sum(int(x["replans"]) for x in reports) or 1
+    for x in reports:
+        for k, v in x.get("latency_parts_s", {}).items():
+            tot[k] = tot.get(k, 0.0) + float(v) * int(x["replans"])
+    return {k: v / n for k, v in tot.items()}
+
+
+def format_agent(a: dict) -> str:
+    lat = a["latency_s"]
+    rate = a["cot_trigger_rate"]
+    lines = [f"agent: {a['replans']} replans over {a['routes']} routes; "
+             f"decode failures {a['decode_failures']} ({a['decode_fallback']}); "
+             f"CoT trigger rate {'n/a' if rate is None else f'{100 * rate:.1f} %'} ({a['cot_fired']})",
+             f"  latency per replan: mean {lat['mean']:.3f} s, p95 {lat['p95']:.3f} s"
+             + ("  (" + ", ".join(f"{k} {v:.3f}" for k, v in a["latency_parts_s"].items()) + ")"
+                if a["latency_parts_s"] else "")]
+    for reason, n in sorted(a["decode_failure_reasons"].items(), key=lambda kv: -kv[1]):
+        lines.append(f"  decode failure x{n}: {reason}")
+    return "\n".join(lines)
 
 
 def agent_factory_from_config(agent_cfg: Any) -> Callable[[], Agent]:
@@ -252,6 +375,13 @@ def main(cfg: Any) -> Bench2DriveMetrics:
                              world_cfg=world_cfg, sensors_cfg=sensors_cfg, max_steps=cfg.max_steps,
                              title=f"Bench2Drive metrics: agent={agent_name} routes={routes_name}")
     print(f"evaluate: {len(routes)} routes in {time.perf_counter() - t0:.1f} s wall -> {out}")
+    if cfg.video != "none":
+        from deepsight.sim.replay import render_videos
+
+        videos = render_videos(out, cfg.video, k=3, world_cfg=world_cfg, sensors_cfg=sensors_cfg)
+        for v in videos:
+            print(f"evaluate: video {v.path} ({v.frames} frames"
+                  + (f", replay diverged at step {v.diverged_at})" if v.diverged_at is not None else ")"))
     return metrics
 
 

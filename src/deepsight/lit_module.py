@@ -4,7 +4,7 @@ code in deepsight.model; this file only wires it to Lightning."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import lightning as L
@@ -25,8 +25,24 @@ class OptimConfig:
 
 
 class DeepSightLitModule(L.LightningModule):
-    def __init__(self, model: torch.nn.Module, optim: OptimConfig, total_steps: int, decode_val: bool = True):
+    """`model_config` (DeepSightConfig as a dict), `tokenizer` (`deepsight.model.run.
+    tokenizer_record`) and `inputs` (how samples were built: cameras, history, JPEG quality,
+    the frozen encoders' fingerprints) are saved as hyperparameters, so a checkpoint alone
+    rebuilds the model: `DeepSightLitModule.load_from_checkpoint(path)` or
+    `deepsight.model.load_run(path)`. `model` (already built from those) skips the rebuild."""
+
+    def __init__(self, model_config: dict[str, Any], tokenizer: dict[str, Any], optim: dict[str, Any] | OptimConfig,
+                 total_steps: int, inputs: dict[str, Any] | None = None, decode_val: bool = True,
+                 model: torch.nn.Module | None = None):
         super().__init__()
+        optim = optim if isinstance(optim, OptimConfig) else OptimConfig(**optim)
+        self.save_hyperparameters({"model_config": model_config, "tokenizer": tokenizer,
+                                   "optim": {**asdict(optim), "betas": list(optim.betas)},
+                                   "total_steps": int(total_steps), "inputs": inputs or {}, "decode_val": decode_val})
+        if model is None:
+            from deepsight.model.run import build_model
+
+            model = build_model(model_config, tokenizer)
         self.model = model
         self.optim = optim
         self.total_steps = max(1, total_steps)

@@ -24,10 +24,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from deepsight.data.clips import Clip, find_clips
 from deepsight.data.datamodule import DeepSightDataModule, select_keys
-from deepsight.data.samples import SampleBuilder, index_samples
+from deepsight.data.samples import SampleBuilder
 from deepsight.lit_module import DeepSightLitModule, OptimConfig
 from deepsight.model.config import DeepSightConfig, WorldSpec
 from deepsight.model.deepsight import DeepSightModel
+from deepsight.model.run import config_record, tokenizer_record
 from deepsight.runinfo import run_record, write_json_atomic
 
 log = logging.getLogger("deepsight.train")
@@ -35,17 +36,18 @@ CONF = str(Path(__file__).resolve().parents[2] / "conf")
 
 
 def load_clips(cfg: DictConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
-    """The clips of `cfg.data`, collecting them with the expert first when the folder is
-    empty and `data.collect_if_missing`. Broken clips are returned with their reasons."""
+    """The clips of `cfg.data`; when the folder holds none and `data.collect_if_missing`,
+    each collection of `data.collect` is run first (a folder someone filled is used as it
+    is). Broken clips are returned with their reasons."""
     root = Path(cfg.data.clips)
     cams = tuple(cfg.data.cameras)
     if cfg.data.collect_if_missing and (not root.is_dir() or not find_clips(root).clips):
         from deepsight.sim.collect import collect  # the embedded world, only when needed
 
-        overrides = [*cfg.data.collect, f"out={root}"]
-        log.info("no clips in %s: collecting them with the expert (%s)", root, " ".join(overrides))
-        summary = collect(overrides)
-        log.info("collected: %s", summary)
+        for entry in cfg.data.collect:
+            overrides = [*entry, f"out={root}"]
+            log.info("no clips in %s: collecting them with the expert (%s)", root, " ".join(overrides))
+            log.info("collected: %s", collect(overrides))
     scan = find_clips(root, cams)
     rejected = [(str(p), r) for p, r in scan.rejected]
     for p, r in rejected:
@@ -62,6 +64,24 @@ def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
     return DeepSightConfig.from_dict({
         "model": m, "world": world, "actions": OmegaConf.to_container(cfg.actions, resolve=True),
         "loss": OmegaConf.to_container(cfg.loss, resolve=True)})
+
+
+def sample_inputs(cfg: DictConfig, clips: list[Clip], model: DeepSightModel, targets: Any) -> dict[str, Any]:
+    """How this run's samples are built, for the closed-loop agent to build the same ones
+    (`deepsight.model.load_run`): cameras, history, yaw offset, the clips' JPEG quality
+    (live frames take the same round trip), and the frozen encoders' fingerprints."""
+    from deepsight.cache import hash_weights
+
+    quality = sorted({c.meta.get("jpeg_quality") for c in clips}, key=str)
+    return {
+        "cameras": list(cfg.data.cameras), "history_camera": str(cfg.data.history_camera),
+        "pad_history": bool(cfg.data.pad_history), "theta_offset": float(cfg.data.theta_offset),
+        "labels": str(cfg.data.labels), "stride": int(cfg.data.stride),
+        "jpeg_quality": quality[0] if len(quality) == 1 else None,
+        "vision_tower": hash_weights(model.vlm.model.visual),
+        "world_target_encoder": str(getattr(targets.encoder, "source", "")) if targets is not None else None,
+        "world_target_fingerprint": targets.encoder.fingerprint() if targets is not None else None,
+    }
 
 
 def build_strategy(trainer_cfg: dict[str, Any]) -> dict[str, Any]:
@@ -110,7 +130,8 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
 
     clips, rejected = load_clips(cfg)
-    frames = [(clips[k.clip], k.frame) for k in index_samples(clips, stride=cfg.data.stride)]
+    pad = bool(cfg.data.pad_history)
+    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, cfg.data.stride, pad_history=pad)[0]]
     timing["clips_s"] = time.perf_counter() - t0
 
     # adaptive CoT targets (annotated once, cached); rejected frames are dropped and counted
@@ -123,7 +144,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         cot_index = build_cot_index(cfg.cot, clips, frames)
         cot_report = cot_index.report.to_dict()
         log.info("%s", cot_index.report.format())
-    keys, dropped = select_keys(clips, cfg.data.stride, cot_index.usable if cot_index else None)
+    keys, dropped = select_keys(clips, cfg.data.stride, cot_index.usable if cot_index else None, pad)
     timing["cot_s"] = time.perf_counter() - t
 
     # world targets: a frozen encoder's features (or codes) of the future frames, cached
@@ -148,13 +169,14 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         from deepsight.model.vision_cache import VisionFeatureCache
 
         vision = VisionFeatureCache(model, cfg.data.cameras, cfg.data.history_camera,
-                                    Path(cfg.paths.cache) / "vision")
+                                    Path(cfg.paths.cache) / "vision", pad_history=pad)
         vision_stats = vision.prepare(clips, keys)
     timing["vision_s"] = time.perf_counter() - t
 
     builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, world_targets=targets,
                             cot=cot_index.as_source() if cot_index else None, cot_enabled=bool(cfg.cot.enabled),
-                            yaw_offset=float(cfg.data.theta_offset), vision=vision)
+                            yaw_offset=float(cfg.data.theta_offset), vision=vision, labels=cfg.data.labels,
+                            pad_history=pad)
     dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=cfg.data.batch_size,
                              val_fraction=cfg.data.val_fraction, num_workers=cfg.data.num_workers,
                              max_val_samples=cfg.data.max_val_samples)
@@ -162,7 +184,10 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
              len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
 
     trainer_cfg = build_strategy(OmegaConf.to_container(cfg.trainer, resolve=True))
-    lit = DeepSightLitModule(model, OptimConfig(**cfg.optim), total_steps=int(trainer_cfg.get("max_steps", -1)))
+    inputs = sample_inputs(cfg, clips, model, targets)
+    lit = DeepSightLitModule(config_record(model.cfg), tokenizer_record(model.tokenizer, model.cfg),
+                             OptimConfig(**cfg.optim), total_steps=int(trainer_cfg.get("max_steps", -1)),
+                             inputs=inputs, model=model)
     loggers: list[Any] = []
     if cfg.logger.csv:
         keep_earlier_csv(run_dir / "csv")

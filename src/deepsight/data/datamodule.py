@@ -11,7 +11,7 @@ import lightning as L
 from torch.utils.data import DataLoader, Dataset
 
 from deepsight.data.clips import Clip
-from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
+from deepsight.data.samples import STEP, WAYPOINTS, SampleBuilder, SampleKey, index_samples
 
 
 def scenario_of(clip: Clip) -> str:
@@ -52,10 +52,12 @@ class SampleDataset(Dataset):
 
 
 def select_keys(clips: Sequence[Clip], stride: int = 1,
-                keep: Callable[[Clip, int], bool] | None = None) -> tuple[list[SampleKey], int]:
-    """Indexed samples, minus those `keep` rejects (e.g. frames whose CoT annotation was
-    rejected); returns the keys and how many were dropped, which the caller reports."""
-    keys = index_samples(clips, stride=stride)
+                keep: Callable[[Clip, int], bool] | None = None,
+                pad_history: bool = False) -> tuple[list[SampleKey], int]:
+    """Indexed samples (from frame 0 with `pad_history`), minus those `keep` rejects (e.g.
+    frames whose CoT annotation was rejected); returns the keys and how many were dropped,
+    which the caller reports."""
+    keys = index_samples(clips, stride=stride, history=0 if pad_history else WAYPOINTS * STEP)
     if keep is None:
         return keys, 0
     kept = [k for k in keys if keep(clips[k.clip], k.frame)]

@@ -18,6 +18,22 @@ from deepsight.data.clips import Clip, ClipError
 
 STEP = 5  # 0.5 s at 10 Hz: the spacing of waypoints, history frames and world-target frames
 WAYPOINTS = 4  # 2 s horizon
+LABELS = ("future", "expert_plan")
+
+
+class FrameSource(Protocol):
+    """What a sample reads frames from: a recorded `Clip`, or the closed-loop agent's live
+    frames (`deepsight.data.live.LiveFrames`), which keep the same keys and images."""
+
+    path: Any
+    frames: int
+
+    @property
+    def name(self) -> str: ...
+
+    def anno(self, frame: int) -> dict[str, Any]: ...
+
+    def image(self, camera: str, frame: int) -> np.ndarray: ...
 
 
 class WorldTargetSource(Protocol):
@@ -45,9 +61,18 @@ def to_ego(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
 
 
-def index_samples(clips: Sequence[Clip], stride: int = 1, history: int = WAYPOINTS * STEP,
+def history_frames(t: int, n: int = WAYPOINTS, pad: bool = True) -> list[int]:
+    """The frames 0.5, 1.0, .. n*0.5 s before t. With `pad`, those before the clip's start
+    are its first frame (at a route start the ego has stood there): what the closed-loop
+    agent sees in its first 2 s, so samples may start at frame 0."""
+    frames = [t - STEP * k for k in range(1, n + 1)]
+    return [max(0, f) for f in frames] if pad else frames
+
+
+def index_samples(clips: Sequence[FrameSource], stride: int = 1, history: int = WAYPOINTS * STEP,
                   future: int = WAYPOINTS * STEP) -> list[SampleKey]:
-    """Frames that have `history` frames before and `future` frames after them."""
+    """Frames that have `history` frames before (0 with padded history) and `future`
+    frames after them."""
     keys = []
     for ci, clip in enumerate(clips):
         keys += [SampleKey(ci, t) for t in range(history, clip.frames - future, stride)]
@@ -60,11 +85,18 @@ class SampleBuilder:
     yaw = theta + `yaw_offset` (0 for embedded clips, which store the yaw itself; a dataset
     whose theta is a compass heading configures it). With `vision` (a cache of the frozen
     vision tower's outputs) a sample carries `image_embeds` instead of images.
+
+    `labels`: "future" = the ego's recorded positions 0.5 .. 2.0 s later; "expert_plan" =
+    the expert's planned positions at this frame (anno `expert_plan`), which is what the
+    expert hands the follower and, on frames collected with DART noise, the recovery
+    rather than the perturbed path. `pad_history`: history before the clip's first frame
+    repeats it (`history_frames`); the past waypoints then sit at the origin.
+    `with_targets=False` builds the model input only (the closed-loop agent).
     """
 
     def __init__(
         self,
-        clips: Sequence[Clip],
+        clips: Sequence[FrameSource],
         cameras: Sequence[str],
         history_camera: str = "rgb_front",
         world_targets: WorldTargetSource | None = None,
@@ -73,7 +105,13 @@ class SampleBuilder:
         yaw_offset: float = 0.0,
         vision: VisionSource | None = None,
         load_images: bool = True,
+        labels: str = "future",
+        pad_history: bool = False,
+        with_targets: bool = True,
     ):
+        if labels not in LABELS:
+            raise ValueError(f"data.labels={labels!r}: expected one of {LABELS}")
+        self.labels, self.pad_history, self.with_targets = labels, pad_history, with_targets
         self.clips = list(clips)
         self.cameras = list(cameras)
         self.history_camera = history_camera
@@ -95,8 +133,8 @@ class SampleBuilder:
         clip, t = self.clips[key.clip], key.frame
         a = clip.anno(t)
         x, y, yaw = self.pose(clip, t)
-        fut = np.array([self.pose(clip, t + STEP * k)[:2] for k in range(1, WAYPOINTS + 1)])
-        past = np.array([self.pose(clip, t - STEP * k)[:2] for k in range(1, WAYPOINTS + 1)])
+        hist = history_frames(t, WAYPOINTS, self.pad_history)
+        past = np.array([self.pose(clip, f)[:2] for f in hist])
         try:
             acc_world = np.asarray(a["acceleration"], dtype=np.float64)[:2]
             target = np.array([a["x_target"], a["y_target"]], dtype=np.float64)
@@ -112,20 +150,34 @@ class SampleBuilder:
                                      dtype=np.float32),
             "target_point": to_ego(target, x, y, yaw).astype(np.float32),
             "command": command,
-            "waypoints": to_ego(fut, x, y, yaw).astype(np.float32),  # [4, 2]
             "past_waypoints": to_ego(past, x, y, yaw).astype(np.float32),  # [4, 2]
         }
+        if self.with_targets:
+            sample["waypoints"] = self._waypoints(clip, t, a, (x, y, yaw))  # [4, 2]
         if self.load_images:
             sample["images"] = np.stack([clip.image(cam, t) for cam in self.cameras])  # [V, H, W, 3]
-            sample["history"] = np.stack(
-                [clip.image(self.history_camera, t - STEP * k) for k in range(1, WAYPOINTS + 1)])  # [4, H, W, 3]
+            sample["history"] = np.stack([clip.image(self.history_camera, f) for f in hist])  # [4, H, W, 3]
         if self.vision is not None:
             sample["image_embeds"] = self.vision.get(clip, t)  # [(V + 4) * tokens, hidden]
-        if self.world_targets is not None:
+        if self.with_targets and self.world_targets is not None:
             sample["world_target"] = self.world_targets.get(clip, t)
-        if self.cot_enabled:
+        if self.with_targets and self.cot_enabled:
             sample["cot"] = self.cot.get(clip, t) if self.cot is not None else None
         return sample
+
+    def _waypoints(self, clip: FrameSource, t: int, a: dict[str, Any], pose: tuple[float, float, float]) -> np.ndarray:
+        if self.labels == "expert_plan":
+            plan = a.get("expert_plan")
+            if plan is None:
+                raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: no 'expert_plan' (data.labels=expert_plan needs "
+                                "clips collected by this version: python -m deepsight.sim.collect)")
+            wp = np.asarray(plan, dtype=np.float32)
+            if wp.shape != (WAYPOINTS, 2):
+                raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: 'expert_plan' has shape {wp.shape}, "
+                                f"expected ({WAYPOINTS}, 2)")
+            return wp
+        fut = np.array([self.pose(clip, t + STEP * k)[:2] for k in range(1, WAYPOINTS + 1)])
+        return to_ego(fut, *pose).astype(np.float32)
 
 
 def constant_velocity(speed: float | np.ndarray, steps: int = WAYPOINTS, dt: float = 0.5) -> np.ndarray:

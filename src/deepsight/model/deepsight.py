@@ -25,6 +25,7 @@ the query writes are visible; a test checks both give the same losses.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Generator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -372,11 +373,12 @@ class DeepSightModel(nn.Module):
         return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits)
 
     # -- inference --------------------------------------------------------------------
-    def _grammar(self, constrained: bool) -> Generator[_Force | _Choose, int, _Parsed]:
+    def _grammar(self, constrained: bool, force_cot: bool | None = None) -> Generator[_Force | _Choose, int, _Parsed]:
         """What each generated token may be, as a generator: it yields a request (force a
         token, or choose the argmax among `allowed`), receives the token, and returns the
         parsed spans. Unconstrained, every choice is free and malformed spans are caught
-        when parsed."""
+        when parsed. `force_cot` True / False forces the CoT open / its placeholder (the
+        latency benchmark's "CoT always / never"); None lets the model decide."""
         ids, m, w, out = self.ids, self.cfg.model, self.cfg.world, _Parsed()
         masks = self._grammar_masks()
 
@@ -388,7 +390,10 @@ class DeepSightModel(nn.Module):
                 out.codes.append((yield choose("code")))
             yield _Force(ids.code_end)
         if m.cot:
-            t = yield choose("cot_open")
+            if force_cot is None:
+                t = yield choose("cot_open")
+            else:
+                t = yield _Force(ids.think_start if force_cot else ids.cot_none)
             if t == ids.think_start:
                 out.cot = []
                 for _ in range(m.max_cot_tokens):
@@ -464,18 +469,24 @@ class DeepSightModel(nn.Module):
 
     @torch.no_grad()
     def predict(self, batch: ModelBatch, constrained: bool = True,
-                image_embeds: torch.Tensor | None = None) -> list[Prediction]:
+                image_embeds: torch.Tensor | None = None, timing: dict[str, float] | None = None,
+                force_cot: bool | None = None) -> list[Prediction]:
         """Prefill each sample's prompt once, read the world features at the queries, then
         decode greedily with the KV cache: codes (codes mode), the CoT or its placeholder
         (cot on), the action tokens and the end token. Works on training batches (their
-        targets are ignored) and on processor(samples, targets=False) batches."""
+        targets are ignored) and on processor(samples, targets=False) batches. `timing`,
+        when given, receives the seconds spent in prefill (vision tower included when the
+        batch has pixels) and decode, and the decode steps. `force_cot`: see `_grammar`."""
         B, w = batch.batch_size, self.cfg.world
+        t0 = time.perf_counter()
         d = self._prefill(batch, image_embeds)
+        t1 = time.perf_counter()
+        steps = 0
         world = None
         if w.mode == "features":
             q = d.hidden[d.prompt_ids == self.ids.world_query]  # [B * F * T, H]
             world = self.world_head(q.view(B, w.frames, w.tokens_per_frame, -1))
-        grammars = [self._grammar(constrained) for _ in range(B)]
+        grammars = [self._grammar(constrained, force_cot) for _ in range(B)]
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
         tokens: list[list[int]] = [[] for _ in range(B)]
@@ -499,6 +510,9 @@ class DeepSightModel(nn.Module):
             if all(r is None for r in requests):
                 break
             self._step(d, step)
+            steps += 1
+        if timing is not None:
+            timing.update(prefill=t1 - t0, decode=time.perf_counter() - t1, decode_steps=float(steps))
         return [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b])
                 for b in range(B)]
 

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from deepsight.cache import TensorStore, clip_fingerprint, hash_weights
 from deepsight.data.clips import Clip
-from deepsight.data.samples import STEP, SampleKey
+from deepsight.data.samples import SampleKey, history_frames
 from deepsight.model.deepsight import DeepSightModel
 
 log = logging.getLogger(__name__)
@@ -45,11 +45,12 @@ class VisionFeatureCache:
     at t, then the history camera at t-0.5 s, t-1.0 s, ...)."""
 
     def __init__(self, model: DeepSightModel, cameras: Sequence[str], history_camera: str,
-                 cache_dir: Path, batch_images: int = 64):
+                 cache_dir: Path, batch_images: int = 64, pad_history: bool = False):
         if not model.cfg.model.freeze_vision:
             raise ValueError("a vision-feature cache needs model.freeze_vision=true (a trained tower changes)")
         self.model, self.cameras, self.history_camera = model, list(cameras), history_camera
         self.history = model.cfg.model.history_frames
+        self.pad_history = pad_history
         self.processor = model.make_processor()
         self.batch_images = batch_images
         m = model.cfg.model
@@ -61,7 +62,7 @@ class VisionFeatureCache:
 
     def _needed(self, frames: Sequence[int]) -> list[tuple[str, int]]:
         need = {(cam, t) for t in frames for cam in self.cameras}
-        need |= {(self.history_camera, t - STEP * k) for t in frames for k in range(1, self.history + 1)}
+        need |= {(self.history_camera, f) for t in frames for f in history_frames(t, self.history, self.pad_history)}
         return sorted(need, key=lambda x: (x[1], x[0]))
 
     def prepare(self, clips: Sequence[Clip], keys: Sequence[SampleKey], progress: bool = True) -> VisionCacheStats:
@@ -107,7 +108,7 @@ class VisionFeatureCache:
             raise KeyError(f"{clip.path}: vision features not prepared (call prepare first)")
         index, embeds = self._loaded[clip.name]
         order = [(cam, frame) for cam in self.cameras]
-        order += [(self.history_camera, frame - STEP * k) for k in range(1, self.history + 1)]
+        order += [(self.history_camera, f) for f in history_frames(frame, self.history, self.pad_history)]
         try:
             rows = [index[o] for o in order]
         except KeyError as e:

@@ -199,8 +199,9 @@ def _check_labels(labels: dict, expert_action: str, where: str) -> dict:
 
 
 def anno_record(obs: Observation, control: Control, expert_action: str, calibration: dict[str, dict],
-                weather: Weather, where: str = "") -> dict[str, Any]:
-    """The annotation of one frame, Bench2Drive's keys first, then our extras."""
+                weather: Weather, where: str = "", plan: np.ndarray | None = None) -> dict[str, Any]:
+    """The annotation of one frame, Bench2Drive's keys first, then our extras (`plan`: the
+    expert's planned ego positions at 0.5 .. 2.0 s, ego frame, as `expert_plan`)."""
     ego, route, dyn = obs.ego, obs.route, obs.dynamics
     where = where or f"frame {obs.frame}"
     if ego.kind != EGO:
@@ -220,16 +221,17 @@ def anno_record(obs: Observation, control: Control, expert_action: str, calibrat
     if not -1.0 <= control.steer <= 1.0:
         raise ClipWriteError(f"{where}: control.steer = {control.steer} is outside [-1, 1]")
     braking_decision = expert_action in BRAKE_ACTIONS
-    return {
-        "x": _r(ego.x), "y": _r(ego.y), "theta": _r(ego.yaw), "speed": _r(ego.speed),
-        "acceleration": [_r(v) for v in dyn.acceleration],
+    ego_keys = ego_fields(obs)  # the keys a sample reads, as the live agent computes them
+    rec = {
+        **{k: ego_keys[k] for k in ("x", "y", "theta", "speed", "acceleration")},
         "angular_velocity": [_r(v) for v in dyn.angular_velocity],
         "throttle": _r(control.throttle), "steer": _r(control.steer), "brake": _r(control.brake),
         "reverse": False,
         "x_command_far": _r(route.far[0]), "y_command_far": _r(route.far[1]), "command_far": int(route.command_far),
         "x_command_near": _r(route.near[0]), "y_command_near": _r(route.near[1]),
-        "command_near": int(route.command_near),
-        "x_target": _r(route.target[0]), "y_target": _r(route.target[1]), "next_command": int(route.next_command),
+        "command_near": ego_keys["command_near"],
+        "x_target": ego_keys["x_target"], "y_target": ego_keys["y_target"],
+        "next_command": int(route.next_command),
         "should_brake": int(braking_decision),
         "only_ap_brake": int(control.brake > 0.0 and not braking_decision),
         "weather": asdict(weather),
@@ -237,6 +239,25 @@ def anno_record(obs: Observation, control: Control, expert_action: str, calibrat
         "bounding_boxes": boxes,
         "static_props": props,
         "scene_labels": _check_labels(obs.scene_labels, expert_action, where),
+    }
+    if plan is not None:
+        wp = np.asarray(plan, dtype=np.float64)
+        if wp.ndim != 2 or wp.shape[1] != 2 or not np.isfinite(wp).all():
+            raise ClipWriteError(f"{where}: expert plan must be finite [N, 2], got shape {wp.shape}")
+        rec["expert_plan"] = [[_r(x), _r(y)] for x, y in wp]
+    return rec
+
+
+def ego_fields(obs: Observation) -> dict[str, Any]:
+    """The annotation keys a training sample reads (pose, speed, acceleration, target point,
+    command), rounded as clips store them. The closed-loop agent builds its live frames with
+    this same function, so a live sample equals the recorded one (deepsight.data.live)."""
+    ego, route = obs.ego, obs.route
+    return {
+        "x": _r(ego.x), "y": _r(ego.y), "theta": _r(ego.yaw), "speed": _r(ego.speed),
+        "acceleration": [_r(v) for v in obs.dynamics.acceleration],
+        "x_target": _r(route.target[0]), "y_target": _r(route.target[1]),
+        "command_near": int(route.command_near),
     }
 
 
@@ -294,14 +315,16 @@ class ClipWriter:
         if not self._done:
             self.abort()
 
-    def add(self, obs: Observation, images: dict[str, np.ndarray], control: Control, expert_action: str) -> None:
-        """Write frame `self.frames`: every sensor image and the annotation."""
+    def add(self, obs: Observation, images: dict[str, np.ndarray], control: Control, expert_action: str,
+            plan: np.ndarray | None = None) -> None:
+        """Write frame `self.frames`: every sensor image and the annotation (`plan`: the
+        expert's trajectory waypoints, stored as `expert_plan`)."""
         i = self.frames
         where = f"{self.info.name} frame {i}"
         missing = [n for n in self.names if n not in images]
         if missing:
             raise ClipWriteError(f"{where}: images lack {missing}")
-        rec = anno_record(obs, control, expert_action, self.calibration, self.weather, where)
+        rec = anno_record(obs, control, expert_action, self.calibration, self.weather, where, plan)
         for n in self.names:
             img = images[n]
             want = (self._shape(n), np.uint8)

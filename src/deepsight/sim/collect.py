@@ -2,6 +2,9 @@
 
     python -m deepsight.sim.collect [routes=train] [out=data/clips/embedded] [workers=2] [max_routes=N]
 
+    python -m deepsight.sim.collect ... noise.enabled=true        # DART: perturbed control, expert labels
+    python -m deepsight.sim.collect ... driver=runs/train/full/seed0 # DAgger: a trained run drives
+
 One clip per route, `<Scenario>_Embedded_Route<id>_Weather<w>`, in Bench2Drive's layout
 (`clip_writer`). Routes run in a process pool (`workers`); a finished clip is skipped and
 counted, so an interrupted collection resumes where it stopped. A route that fails is
@@ -56,6 +59,8 @@ class RouteTask:
     jpeg_quality: int = 85
     png_compression: int = 1
     max_steps: int | None = None
+    noise: dict | None = None  # deepsight.sim.noise.NoiseConfig (DART-style perturbations)
+    driver: str | None = None  # a trained run that drives instead of the expert (DAgger)
 
 
 @dataclass
@@ -70,6 +75,7 @@ class RouteResult:
     error: str = ""
     expert_status: str = ""  # the expert's Bench2Drive status on the route ("" if not finished)
     expert_success: bool | None = None
+    noise_steps: int = 0  # frames whose executed control was perturbed (collect noise)
 
 
 @dataclass
@@ -101,9 +107,12 @@ def dir_bytes(path: Path) -> int:
 
 
 def collect_route(task: RouteTask) -> RouteResult:
-    """Drive one route with the expert and write its clip (runs in a worker process)."""
+    """Drive one route and write its clip (runs in a worker process): the expert drives
+    (optionally with DART noise on its control), or, with `task.driver`, a trained run
+    drives and the expert's plan at each visited state is the label (DAgger)."""
     from deepsight.metrics.bench2drive import is_success
     from deepsight.sim.agents import ExpertAgent
+    from deepsight.sim.noise import DartNoise, NoiseConfig
     from deepsight.sim.world import World, WorldConfig
 
     r = task.route
@@ -111,25 +120,47 @@ def collect_route(task: RouteTask) -> RouteResult:
     res = RouteResult(r.id, r.scenario, name, "failed")
     t0 = time.perf_counter()
     try:
-        world = World(WorldConfig.from_dict(task.world))
         suite = SensorSuite(SensorConfig.from_dict(task.sensors))
         agent = ExpertAgent()
-        obs = world.reset(r)
+        driver = None
+        if task.driver:  # DAgger: a trained run drives, the expert only labels
+            from deepsight.drive.agent import DeepSightAgent  # the model stack, only when asked
+
+            driver = DeepSightAgent(run=task.driver, threads=1)
+            world = World(WorldConfig.from_dict(task.world), sensors=SensorSuite(SensorConfig.from_dict(task.sensors)))
+            obs = world.reset(r, render=sorted(driver.sensors))
+            driver.reset(r, world.geometry)
+        else:
+            world = World(WorldConfig.from_dict(task.world))
+            obs = world.reset(r)
         agent.reset(r, world.geometry)
         weather = make_weather(r.weather)  # the look the world gives this route
         suite.reset(world.geometry, weather)
         info = ClipInfo(r.scenario, r.id, r.seed, r.weather, r.town)
         with ClipWriter(task.out, info, suite.calibration(), suite.cfg, weather,
                         task.jpeg_quality, task.png_compression) as writer:
+            noise = DartNoise(NoiseConfig.from_dict(task.noise), r.seed, world.cfg.dt)
             while not world.done and (task.max_steps is None or writer.frames < task.max_steps):
-                action = agent.act(obs)
+                action = agent.act(obs)  # the label: the expert's plan from the state we are in
                 decision = agent.last_action
                 images = suite.render(obs.snapshot, suite.names)
-                nxt = world.step(action)
+                if driver is not None:
+                    nxt = world.step(driver.act(obs))
+                elif noise.cfg.enabled:  # execute a perturbed control; the label stays the plan
+                    nxt = world.step(noise.perturb(world.follower.control(action, world.ego_speed), decision, obs.t))
+                else:
+                    nxt = world.step(action)
                 d = nxt.dynamics  # the control the world applied in response to `obs`
-                writer.add(obs, images, Control(d.throttle, d.steer, d.brake), decision)
+                writer.add(obs, images, Control(d.throttle, d.steer, d.brake), decision, plan=action.waypoints)
                 obs = nxt
             extra: dict[str, Any] = {"truncated": not world.done}
+            if driver is not None:
+                extra["driver"] = {"run": task.driver, "replans": len(driver.log),
+                                   "decode_failures": sum(driver.failures.values())}
+            if noise.cfg.enabled:
+                extra["noise"] = {**asdict(noise.cfg), "episodes": noise.episodes,
+                                  "steps_perturbed": noise.steps_perturbed}
+                res.noise_steps = noise.steps_perturbed
             if world.done:
                 record = world.record()
                 extra["record"] = record
@@ -227,6 +258,10 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
     world_cfg = OmegaConf.to_container(cfg.sim, resolve=True)
     sensor_cfg = OmegaConf.to_container(cfg.sensors, resolve=True)
     SensorConfig.from_dict(sensor_cfg)  # fail on a bad sensor config before any worker starts
+    from deepsight.sim.noise import NoiseConfig
+
+    noise = OmegaConf.to_container(cfg.noise, resolve=True) if cfg.get("noise") is not None else None
+    NoiseConfig.from_dict(noise)  # and on a bad noise config
     t0 = time.perf_counter()
     results: list[RouteResult] = []
     todo: list[RouteTask] = []
@@ -237,7 +272,8 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
             results.append(RouteResult(r.id, r.scenario, name, "skipped", int(meta["frames"]), dir_bytes(out / name)))
         else:
             todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),
-                                  int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps)))
+                                  int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps),
+                                  noise, str(cfg.driver) if cfg.get("driver") else None))
     bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
     if workers == 1 or len(todo) <= 1:
         for task in todo:

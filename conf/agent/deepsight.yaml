@@ -1,0 +1,9 @@
+# A trained DeepSight run driving closed loop (deepsight.drive.DeepSightAgent):
+#   python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=dev10
+# Everything about the model comes from the run's checkpoint, not from today's configs.
+_target_: deepsight.drive.DeepSightAgent
+run: ???            # a run folder (runs/train/<name>/seed<seed>) or a .ckpt
+checkpoint: last    # last | best (best = lowest open-loop val L2, a proxy)
+replan_hz: 2.0      # replans per second (10 Hz world steps: every 5th step)
+threads: 1          # torch CPU threads per worker process (workers=2 on 2 cores)
+constrained: true   # grammar-constrained greedy decoding

@@ -1,0 +1,148 @@
+"""The trained DeepSight model as a closed-loop agent (`agent=deepsight`).
+
+    python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=dev10
+
+Each step the agent records the observation into `LiveFrames`; every `hz / replan_hz`
+steps (2 Hz by default: one replan per 0.5 s, the spacing of the history frames, so a
+replan's history images are earlier replans' front images, already encoded) it builds
+the sample with the training code (`SampleBuilder` over the live frames), runs the frozen
+vision tower on the images it has not encoded yet, prefills and decodes greedily
+(`DeepSightModel.predict`, grammar-constrained) and keeps the planned trajectory.
+Between replans it hands the world's trajectory follower that same plan, re-sampled
+along time from the replan (0.5 .. 2.0 s after *now*, extrapolated past its end at the
+last segment's velocity) and expressed in the current ego frame: as the expert does, the
+follower always gets positions 0.5 s apart starting at the ego.
+
+A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
+ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted
+and reported with its reason. `finish()` returns the route's per-replan log
+(predictions.jsonl) and counters (agent.json), which the evaluator writes and sums.
+
+Deterministic: the same run on the same route gives the same record (torch on
+`threads` CPU threads, greedy decoding, a seeded world).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from deepsight.data.samples import SampleBuilder, SampleKey
+from deepsight.drive.live import LiveFrames, LiveVision
+from deepsight.model.run import load_run
+from deepsight.sim.agents import to_ego, to_world
+from deepsight.sim.routes import RouteSpec
+from deepsight.sim.state import MapGeometry, Observation, Trajectory
+
+FALLBACK = "constant velocity straight ahead at the current speed"
+
+
+def resample(plan: np.ndarray, dt: float, elapsed: float, steps: int) -> np.ndarray:
+    """Positions [steps, 2] at elapsed + dt, .. elapsed + steps*dt along a plan [N, 2] whose
+    point k is at (k + 1) * dt (the origin at 0), extrapolated at the last segment's velocity."""
+    pts = np.vstack([np.zeros((1, 2)), np.asarray(plan, float)])
+    times = dt * np.arange(len(pts))
+    want = elapsed + dt * np.arange(1, steps + 1)
+    out = np.stack([np.interp(want, times, pts[:, i]) for i in range(2)], 1)
+    late = want > times[-1]
+    if late.any():
+        v = (pts[-1] - pts[-2]) / dt
+        out[late] = pts[-1] + v * (want[late] - times[-1])[:, None]
+    return out
+
+
+class DeepSightAgent:
+    """See the module docstring. `run`: a run folder or a .ckpt (`deepsight.model.load_run`)."""
+
+    name = "deepsight"
+
+    def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
+                 threads: int | None = 1, constrained: bool = True):
+        if not run:
+            raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
+        if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
+            raise ValueError(f"agent.replan_hz={replan_hz} must divide the world's {hz} Hz")
+        if threads:
+            torch.set_num_threads(int(threads))
+        self.loaded = load_run(run, checkpoint)
+        self.model, self.processor = self.loaded.model, self.loaded.processor
+        inp = self.loaded.inputs
+        self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
+        self.jpeg_quality = inp.get("jpeg_quality")
+        self.yaw_offset = float(inp.get("theta_offset", 0.0))
+        self.every = round(hz / replan_hz)
+        self.hz, self.replan_hz, self.constrained = hz, replan_hz, constrained
+        self.dt = self.model.cfg.actions.dt
+        self.vision = LiveVision(self.model, self.processor, self.cameras, self.history_camera, pad_history=True)
+        self.frames = LiveFrames(self.cameras, self.history_camera, self.jpeg_quality)
+        self.sensors: set[str] = self.frames.sensors
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self.frames = LiveFrames(self.cameras, self.history_camera, self.jpeg_quality)
+        self.vision.reset()
+        # pad_history: a route starts at rest, so the history before frame 0 is frame 0
+        self.builder = SampleBuilder([self.frames], self.cameras, self.history_camera, yaw_offset=self.yaw_offset,
+                                     vision=self.vision, pad_history=True, with_targets=False)
+        self.plan: np.ndarray | None = None  # [A, 2] ego frame at the replan
+        self.plan_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.plan_t = 0.0
+        self.log: list[dict[str, Any]] = []
+        self.failures: dict[str, int] = {}
+        self.cot_fired = 0
+        self.parts: dict[str, float] = {}
+
+    def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
+        self._reset_state()
+
+    @torch.no_grad()
+    def _replan(self, t: int, obs: Observation) -> None:
+        t0 = time.perf_counter()
+        sample = self.builder(SampleKey(0, t))
+        batch = self.processor([sample], targets=False)
+        t1 = time.perf_counter()
+        timing: dict[str, float] = {}
+        pred = self.model.predict(batch, constrained=self.constrained, timing=timing)[0]
+        t2 = time.perf_counter()
+        parts = {"inputs": t1 - t0, **timing, "total": t2 - t0}
+        for k, v in parts.items():
+            self.parts[k] = self.parts.get(k, 0.0) + v
+        if not pred.ok:
+            self.failures[pred.reason] = self.failures.get(pred.reason, 0) + 1
+        if pred.cot is not None:
+            self.cot_fired += 1
+        self.plan = np.asarray(pred.waypoints, float)
+        self.plan_pose = (obs.ego.x, obs.ego.y, obs.ego.yaw)
+        self.plan_t = obs.t
+        self.log.append({"frame": t, "t": round(obs.t, 3), "speed": round(float(sample["speed"]), 3),
+                         "target_point": [round(float(v), 3) for v in sample["target_point"]],
+                         "command": int(sample["command"]),
+                         "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in self.plan],
+                         "ok": bool(pred.ok), "reason": pred.reason, "cot": pred.cot,
+                         "cot_truncated": bool(pred.cot_truncated), "world_error": None,
+                         "latency_s": round(t2 - t0, 5),
+                         "latency_parts_s": {k: round(v, 5) for k, v in parts.items()}})
+
+    def act(self, obs: Observation) -> Trajectory:
+        t = self.frames.add(obs)
+        if self.plan is None or t % self.every == 0:
+            self._replan(t, obs)
+        elapsed = obs.t - self.plan_t
+        if elapsed < 1e-9:
+            return Trajectory(self.plan.copy(), self.dt)
+        world = to_world(resample(self.plan, self.dt, elapsed, len(self.plan)), *self.plan_pose)
+        return Trajectory(to_ego(world, obs.ego.x, obs.ego.y, obs.ego.yaw), self.dt)
+
+    def finish(self) -> dict[str, Any]:
+        """The route's log and counters (the evaluator writes predictions.jsonl, agent.json)."""
+        n = len(self.log)
+        return {
+            "agent": self.name, "run": str(self.loaded.run_dir or self.loaded.checkpoint),
+            "checkpoint": str(self.loaded.checkpoint), "replan_hz": self.replan_hz, "replans": n,
+            "decode_failures": dict(self.failures), "fallback": FALLBACK, "cot_fired": self.cot_fired,
+            "latency_parts_s": {k: v / max(n, 1) for k, v in self.parts.items()},
+            "predictions": self.log,
+        }

@@ -1,0 +1,194 @@
+"""A trained run drives closed loop: load_run rebuilds it from its checkpoint alone, live
+inputs equal recorded ones, the agent is deterministic and the evaluator reports it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from deepsight.data.clips import find_clips
+from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
+from deepsight.drive import DeepSightAgent, LiveFrames, LiveVision
+from deepsight.drive.agent import resample
+from deepsight.evaluate import evaluate_agent, predictions_path, trace_path
+from deepsight.lit_module import DeepSightLitModule
+from deepsight.model.run import RunError, load_run
+from deepsight.model.vision_cache import VisionFeatureCache
+from deepsight.sim.agents import ExpertAgent
+from deepsight.sim.routes import RouteSpec
+from deepsight.sim.sensors import SensorConfig, SensorSuite
+from deepsight.sim.world import World
+from tests.conftest import CONF, one_thread
+from tests.test_train import run as train_run
+
+ROUTE = RouteSpec(1083, "HardBreakRoute", 1083, 3)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, sim_clips) -> Path:
+    """A tiny `full` run (world queries and adaptive CoT) trained for a few steps."""
+    tmp = tmp_path_factory.mktemp("drive") / "runs"
+    with one_thread():
+        train_run(tmp, sim_clips, "full")
+    return tmp / "full"
+
+
+def test_load_run_rebuilds_the_trained_model(trained, tmp_path):
+    run = load_run(trained)
+    assert not run.model.training and run.results["name"] == "full"
+    assert run.inputs["cameras"][0] == "rgb_front" and run.inputs["jpeg_quality"] == 85
+    assert run.inputs["pad_history"] is True and run.inputs["vision_tower"]
+    lit = DeepSightLitModule.load_from_checkpoint(trained / "checkpoints" / "last.ckpt", weights_only=True)
+    a, b = lit.model.state_dict(), run.model.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    same = load_run(trained / "checkpoints" / "last.ckpt")  # a .ckpt works too
+    assert same.run_dir == trained and same.model.cfg == run.model.cfg
+
+    with pytest.raises(RunError, match=r"no 'best' checkpoint|best.ckpt"):
+        empty = tmp_path / "run"
+        (empty / "checkpoints").mkdir(parents=True)
+        load_run(empty, checkpoint="best")
+    with pytest.raises(RunError, match="deepsight.train"):
+        load_run(tmp_path / "nothing")
+    # a checkpoint whose frozen tower was altered no longer matches its recorded fingerprint
+    ck = torch.load(trained / "checkpoints" / "last.ckpt", weights_only=True)
+    key = next(k for k in ck["state_dict"] if ".visual." in k)
+    ck["state_dict"][key] = ck["state_dict"][key] + 1.0
+    torch.save(ck, tmp_path / "tampered.ckpt")
+    with pytest.raises(RunError, match="fingerprint"):
+        load_run(tmp_path / "tampered.ckpt")
+    del ck["hyper_parameters"]["inputs"]
+    torch.save(ck, tmp_path / "old.ckpt")
+    with pytest.raises(RunError, match=r"lacks \['inputs'\].*overwrite=true"):
+        load_run(tmp_path / "old.ckpt")
+
+
+def test_live_input_equals_the_recorded_one(sim_clips, tmp_path):
+    """Drive a recorded route again (same seed, same world, the same expert): at every
+    sample frame the live sample equals the clip's, images and numbers, bit for bit."""
+    clip = find_clips(sim_clips).clips[0]
+    meta = clip.meta
+    route = RouteSpec(int(meta["route_id"]), meta["scenario"], int(meta["seed"]), int(meta["weather_id"]))
+    cams = ["rgb_front", "rgb_front_left", "rgb_back"]
+    live = LiveFrames(cams, "rgb_front", jpeg_quality=int(meta["jpeg_quality"]))
+    sensors = yaml.safe_load((CONF / "sensors" / "default.yaml").read_text())
+    world = World(sensors=SensorSuite(SensorConfig.from_dict(sensors)))
+    obs = world.reset(route, render=sorted(live.sensors))
+    expert = ExpertAgent()
+    expert.reset(route, world.geometry)
+    recorded = SampleBuilder([clip], cams, pad_history=True, with_targets=False)
+    now = SampleBuilder([live], cams, pad_history=True, with_targets=False)
+    keys = {k.frame for k in index_samples([clip], stride=5, history=0)}
+    compared = 0
+    while not world.done and live.frames < clip.frames:
+        t = live.add(obs)
+        if t in keys:
+            a, b = recorded(SampleKey(0, t)), now(SampleKey(0, t))
+            assert sorted(a) == sorted(b)
+            for k in a:
+                if k not in ("clip",):
+                    assert np.array_equal(np.asarray(a[k]), np.asarray(b[k])), (t, k)
+            compared += 1
+        obs = world.step(expert.act(obs))
+    assert compared == len(keys) and compared >= 10
+
+
+def test_live_vision_matches_the_training_cache(trained, sim_clips):
+    run = load_run(trained)
+    clip = find_clips(sim_clips).clips[0]
+    cams, hist = run.inputs["cameras"], run.inputs["history_camera"]
+    cache = VisionFeatureCache(run.model, cams, hist, trained / "vcache", pad_history=True)
+    keys = [SampleKey(0, t) for t in (0, 5, 30)]
+    with one_thread():
+        cache.prepare([clip], keys, progress=False)
+        live = LiveVision(run.model, run.processor, cams, hist)
+        for k in keys:
+            want = cache.get(clip, k.frame)
+            assert torch.allclose(live.get(clip, k.frame), want, atol=1e-3)
+    assert live.images_encoded == len(cams) * 3 + 4  # t=0 and 5 reuse history images
+
+
+def test_resample_moves_a_plan_along_time():
+    plan = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.5], [4.0, 1.0]])
+    assert np.allclose(resample(plan, 0.5, 0.0, 4), plan)
+    got = resample(plan, 0.5, 0.25, 4)
+    assert np.allclose(got[0], [1.5, 0.0]) and np.allclose(got[-1], [4.5, 1.25])  # extrapolated
+
+
+def test_agent_drives_deterministically_and_is_reported(trained, tmp_path):
+    factory = partial(DeepSightAgent, run=str(trained))
+    with one_thread():
+        m1 = evaluate_agent(factory, [ROUTE], tmp_path / "a", workers=1, max_steps=30, progress=False)
+        evaluate_agent(factory, [ROUTE], tmp_path / "b", workers=1, max_steps=30, progress=False)
+    rec = [json.loads((tmp_path / d / "results" / "RouteScenario_1083_rep0.json").read_text())
+           ["_checkpoint"]["records"][0] for d in "ab"]
+    for r in rec:
+        r["meta"].pop("duration_system")
+    assert rec[0] == rec[1]
+    preds = [[json.loads(x) for x in predictions_path(tmp_path / d, ROUTE).read_text().splitlines()] for d in "ab"]
+    assert len(preds[0]) == 6  # 30 steps at 10 Hz, replans at 2 Hz
+    for p in preds:
+        for row in p:
+            row.pop("latency_s"), row.pop("latency_parts_s")
+    assert preds[0] == preds[1]
+    assert len(trace_path(tmp_path / "a", ROUTE).read_text().splitlines()) == 30
+    body = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    agent = body["agent"]
+    assert agent["replans"] == 6 and agent["latency_s"]["n"] == 6 and agent["latency_s"]["p95"] > 0
+    assert agent["decode_failures"] == sum(agent["decode_failure_reasons"].values())
+    assert agent["cot_fired"] == sum(p["cot"] is not None for p in preds[0])
+    assert m1.routes_expected == 1
+
+
+def test_evaluate_cli_drives_a_run_and_writes_videos(trained, tmp_path):
+    out = tmp_path / "eval"
+    args = [sys.executable, "-m", "deepsight.evaluate", "agent=deepsight", f"agent.run={trained}", "routes=dev10",
+            "max_steps=12", "workers=2", f"out={out}", "video=worst"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "CoT trigger rate" in done.stdout and "latency per replan" in done.stdout
+    videos = sorted((out / "videos").glob("*.mp4"))
+    assert len(videos) == 3
+    import cv2
+
+    cap = cv2.VideoCapture(str(videos[0]))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 12
+    shutil.rmtree(out / "videos")
+
+
+def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_path):
+    from deepsight.sim.clip_writer import read_anno
+    from deepsight.sim.collect import collect
+
+    summary = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
+                       f"driver={trained}"])
+    assert summary.written == 1 and not summary.failed, summary
+    clip = next(p for p in tmp_path.iterdir() if p.is_dir())
+    meta = json.loads((clip / "meta.json").read_text())
+    assert meta["driver"]["run"] == str(trained) and meta["driver"]["replans"] == 3
+    assert len(read_anno(clip / "anno" / "00007.json.gz")["expert_plan"]) == 4
+
+
+def test_dart_noise_perturbs_the_executed_control_only():
+    from deepsight.sim.noise import DartNoise, NoiseConfig
+    from deepsight.sim.state import Control
+
+    off = DartNoise(NoiseConfig(), route_seed=1)
+    assert off.perturb(Control(0.3, 0.1, 0.0), "follow_lane", 10.0) == Control(0.3, 0.1, 0.0)
+    cfg = NoiseConfig(enabled=True, rate_hz=10.0, warmup_s=1.0)
+    a, b = DartNoise(cfg, route_seed=7), DartNoise(cfg, route_seed=7)
+    base = Control(0.3, 0.0, 0.0)
+    assert a.perturb(base, "follow_lane", 0.5) == base  # the pull-away stays clean
+    assert a.perturb(base, "stop", 2.0) == base  # no new episode while the expert stops
+    seq_a = [a.perturb(base, "follow_lane", 2.0 + 0.1 * i) for i in range(30)]
+    seq_b = [b.perturb(base, "follow_lane", 2.0 + 0.1 * i) for i in range(30)]
+    assert seq_a == seq_b and a.episodes >= 1 and any(abs(c.steer) > 0 for c in seq_a)  # seeded, real noise
