@@ -28,12 +28,13 @@ lint: setup
 	$(BIN)/ruff check src tests
 
 # The main job on the embedded default: the expert closed-loop on dev10 (scored as
-# Bench2Drive), then the full DeepSight model trained on the embedded world's clips
-# (collected, annotated, pretrained and cached on first use; about 20 min the first time
-# on 2 cores, the training alone about 10 min).
+# Bench2Drive), the full DeepSight model trained on the embedded world's clips (collected,
+# annotated, pretrained and cached on first use), then that model driving dev10 closed
+# loop. See the README for what each part takes.
 demo: setup
-	$(BIN)/python -m deepsight.evaluate agent=expert routes=dev10
+	$(BIN)/python -m deepsight.evaluate agent=expert routes=dev10 video=none
 	$(BIN)/python -m deepsight.train +ablation=full
+	$(BIN)/python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=dev10
 
 clean:
 	rm -rf runs outputs multirun wandb lightning_logs

@@ -33,11 +33,12 @@ def test_tiny_run(tmp_path, capsys):
         for part in ("vision_ms", "prefill_ms", "decode_ms", "follower_ms", "total_ms", "decode_steps"):
             assert r[part] > 0, (name, part)
     never, always, vae = rows["full_never"], rows["full_always"], rows["vae_five"]
-    # CoT forced on: <think>, exactly --cot-tokens body tokens, the forced </think>
-    assert always["decode_steps"] == never["decode_steps"] + 5 + 1
+    # CoT forced on: <think> and exactly --cot-tokens body tokens (the forced </think> and
+    # <|traj_start|> ride in the last body token's step, as <|traj_start|> does after <|cot_none|>)
+    assert always["decode_steps"] == never["decode_steps"] + 5
     assert data["measured"]["full_always"]["cot_body_tokens"] == 5
     world = ROWS["vae_five"][0]
-    assert vae["decode_steps"] >= never["decode_steps"] + world.frames * world.tokens_per_frame
+    assert vae["decode_steps"] >= never["decode_steps"] + world.frames * world.tokens_per_frame - 1  # last code + forced markers: one step
     lo, hi = sorted((never["total_ms"], always["total_ms"]))
     assert lo <= rows["adaptive"]["total_ms"] <= hi
     assert rows["adaptive"]["decode_steps"] == pytest.approx(0.75 * never["decode_steps"]

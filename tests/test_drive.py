@@ -192,3 +192,21 @@ def test_dart_noise_perturbs_the_executed_control_only():
     seq_a = [a.perturb(base, "follow_lane", 2.0 + 0.1 * i) for i in range(30)]
     seq_b = [b.perturb(base, "follow_lane", 2.0 + 0.1 * i) for i in range(30)]
     assert seq_a == seq_b and a.episodes >= 1 and any(abs(c.steer) > 0 for c in seq_a)  # seeded, real noise
+
+
+def test_live_frames_name_what_is_missing():
+    with pytest.raises(ValueError, match="unknown camera folder"):
+        LiveFrames(["rgb_sideways"], "rgb_front")
+    live = LiveFrames(["rgb_front"], "rgb_front")
+    world = World()
+    obs = world.reset(ROUTE)  # no sensors: the observation has no images
+    with pytest.raises(KeyError, match="no CAM_FRONT image"):
+        live.add(obs)
+    with pytest.raises(ValueError, match="expected 0"):
+        live.add(_at_frame(obs, 3))
+
+
+def _at_frame(obs, frame):
+    import dataclasses
+
+    return dataclasses.replace(obs, frame=frame)

@@ -459,13 +459,15 @@ class DeepSightModel(nn.Module):
         return _Decoding(out.cache, att, pos.amax(dim=(0, 2)) + 1, out.last_hidden_state, ids)
 
     def _step(self, d: _Decoding, tokens: torch.Tensor) -> None:
-        """Feed one token per row [B] through the cache; d.hidden becomes [B, 1, H]."""
-        B = tokens.shape[0]
-        d.attention_mask = torch.cat([d.attention_mask, torch.ones_like(d.attention_mask[:, :1])], dim=1)
-        pos = d.next_pos.view(1, B, 1).expand(3, B, 1)
-        out = self._llm(self.vlm.get_input_embeddings()(tokens[:, None]), pos, d.attention_mask, cache=d.cache,
+        """Feed k tokens per row [B, k] (or one, [B]) through the cache; d.hidden becomes
+        [B, k, H]."""
+        tokens = tokens[:, None] if tokens.dim() == 1 else tokens
+        B, k = tokens.shape
+        d.attention_mask = torch.cat([d.attention_mask, torch.ones_like(d.attention_mask[:, :1]).expand(B, k)], dim=1)
+        pos = (d.next_pos.view(B, 1) + torch.arange(k, device=tokens.device)).view(1, B, k).expand(3, B, k)
+        out = self._llm(self.vlm.get_input_embeddings()(tokens), pos, d.attention_mask, cache=d.cache,
                         use_cache=True)
-        d.cache, d.hidden, d.next_pos = out.cache, out.last_hidden_state, d.next_pos + 1
+        d.cache, d.hidden, d.next_pos = out.cache, out.last_hidden_state, d.next_pos + k
 
     @torch.no_grad()
     def predict(self, batch: ModelBatch, constrained: bool = True,
@@ -507,9 +509,24 @@ class DeepSightModel(nn.Module):
                     requests[b] = grammars[b].send(t)
                 except StopIteration as stop:
                     requests[b], parsed[b] = None, stop.value
+            # tokens the grammar forces next need no logits: feed them in the same step
+            cols = [step]
+            while (any(r is not None for r in requests)
+                   and all(r is None or isinstance(r, _Force) for r in requests)):
+                col = torch.full_like(step, self.ids.pad)
+                for b, req in enumerate(requests):
+                    if req is None:
+                        continue
+                    col[b] = req.token
+                    tokens[b].append(req.token)
+                    try:
+                        requests[b] = grammars[b].send(req.token)
+                    except StopIteration as stop:
+                        requests[b], parsed[b] = None, stop.value
+                cols.append(col)
             if all(r is None for r in requests):
                 break
-            self._step(d, step)
+            self._step(d, torch.stack(cols, 1))
             steps += 1
         if timing is not None:
             timing.update(prefill=t1 - t0, decode=time.perf_counter() - t1, decode_steps=float(steps))
