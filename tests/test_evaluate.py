@@ -118,3 +118,9 @@ def test_cli_runs_and_scores(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
     assert "routes: 10 evaluated of 10 expected" in res.stdout and "Multi-Ability" in res.stdout
     assert len(list((out / "results").glob("*.json"))) == 10 and (out / "metrics.json").is_file()
+    # resuming the folder with another agent is refused, naming what differs; nothing is overwritten
+    again = subprocess.run([sys.executable, "-m", "deepsight.evaluate", "agent=expert", "routes=dev10",
+                            "max_steps=30", f"out={out}", "workers=2", "video=none"], capture_output=True,
+                           text=True, cwd=ROOT, env=env, timeout=300)
+    assert again.returncode != 0 and "evaluate.json" in again.stderr and "'agent'" in again.stderr
+    assert len(list((out / "results").glob("*.json"))) == 10

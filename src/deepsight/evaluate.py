@@ -17,7 +17,9 @@ runs/evaluate/<time>/):
     metrics.json                             every figure (`Bench2DriveMetrics.to_dict`)
     failures.json                            routes that raised, with their errors (if any)
 
-then prints `format_table` (and, for model agents, decode failures, CoT trigger rate and
+The folder's evaluate.json records who drove (agent config, checkpoint size/mtime, routes,
+sim settings); resuming a folder driven by anything else is refused. Then prints
+`format_table` (and, for model agents, decode failures, CoT trigger rate and
 latency per replan, also under "agent" in metrics.json) and writes MP4 replays of the
 three worst routes into videos/ (`video=worst|all|none`, `deepsight.sim.replay`). Resumable: a route whose result file exists is skipped (and
 said so). A route whose run raises is reported with its error and counts as missing (0 in
@@ -335,6 +337,38 @@ def format_agent(a: dict) -> str:
     return "\n".join(lines)
 
 
+IDENTITY_FILE = "evaluate.json"
+
+
+def _checkpoint_stamp(agent_cfg: Any) -> dict | None:
+    """Size and mtime of a model agent's checkpoint: a retrained run at the same path differs."""
+    run = agent_cfg.get("run") if hasattr(agent_cfg, "get") else None
+    if not run:
+        return None
+    p = Path(str(run))
+    ckpt = p if p.is_file() else p / "checkpoints" / f"{agent_cfg.get('checkpoint', 'last')}.ckpt"
+    return {"path": str(ckpt), "size": ckpt.stat().st_size, "mtime": ckpt.stat().st_mtime} if ckpt.is_file() else None
+
+
+def check_identity(out_dir: str | Path, identity: dict) -> None:
+    """Record what drives into `out_dir` (evaluate.json); refuse to resume a folder whose
+    routes were driven by another agent, run, route set or sim config."""
+    out = Path(out_dir)
+    f = out / IDENTITY_FILE
+    if f.is_file():
+        before = json.loads(f.read_text())
+        diff = sorted(k for k in set(before) | set(identity) if before.get(k) != identity.get(k))
+        if diff:
+            raise EvaluationError(f"{f}: this folder was evaluated with a different {diff}; resuming would mix "
+                                  "results: give another out=DIR (or remove the folder)")
+        return
+    if out.is_dir() and any((out / "results").glob("*.json")):
+        raise EvaluationError(f"{out}: holds route results but no {IDENTITY_FILE} (who drove them is unknown): "
+                              "give another out=DIR")
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(f, identity)
+
+
 def agent_factory_from_config(agent_cfg: Any) -> Callable[[], Agent]:
     """A picklable factory for an agent config with `_target_` (conf/agent/*.yaml)."""
     from functools import partial
@@ -370,6 +404,9 @@ def main(cfg: Any) -> Bench2DriveMetrics:
     agent_name = HydraConfig.get().runtime.choices.get("agent", "agent")
     routes_name = HydraConfig.get().runtime.choices.get("routes", "routes")
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")
+    check_identity(out, {"agent": OmegaConf.to_container(cfg.agent, resolve=True), "agent_name": agent_name,
+                         "routes": [route_id(r) for r in routes], "sim": OmegaConf.to_container(cfg.sim, resolve=True),
+                         "max_steps": cfg.max_steps, "checkpoint": _checkpoint_stamp(cfg.agent)})
     t0 = time.perf_counter()
     metrics = evaluate_agent(agent_factory_from_config(cfg.agent), routes, out, workers=int(cfg.workers),
                              world_cfg=world_cfg, sensors_cfg=sensors_cfg, max_steps=cfg.max_steps,

@@ -77,9 +77,8 @@ class DeepSightAgent:
         self.hz, self.replan_hz, self.constrained = hz, replan_hz, constrained
         self.dt = self.model.cfg.actions.dt
         self.vision = LiveVision(self.model, self.processor, self.cameras, self.history_camera, pad_history=True)
-        self.frames = LiveFrames(self.cameras, self.history_camera, self.jpeg_quality)
-        self.sensors: set[str] = self.frames.sensors
         self._reset_state()
+        self.sensors: set[str] = self.frames.sensors
 
     def _reset_state(self) -> None:
         self.frames = LiveFrames(self.cameras, self.history_camera, self.jpeg_quality)
