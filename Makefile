@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP  := $(VENV)/.deepsight-installed
 
-.PHONY: setup test test-slow lint demo clean
+.PHONY: setup test test-slow lint data demo clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,11 +27,22 @@ test-slow: setup
 lint: setup
 	$(BIN)/ruff check src tests
 
+# The default recipe's data: the expert's clean and DART-noised clips (collected when the
+# clips folder is empty), a round-0 model trained on them, and one DAgger round on other
+# training routes: round 0 drives, the expert takes over after its infractions and stalls
+# (deepsight.sim.dagger) and labels every frame with its plan. Every ablation row trains
+# on the aggregate. Each step skips what is already there.
+DAGGER_ROUTES := routes=train routes.generate.seeds_per_scenario=4 routes.generate.seed_start=300000 \
+	routes.generate.id_start=300000
+data: setup
+	$(BIN)/python -m deepsight.train +ablation=full name=dagger_round0
+	$(BIN)/python -m deepsight.sim.collect $(DAGGER_ROUTES) driver=runs/train/dagger_round0/seed0 workers=2
+
 # The main job on the embedded default: the expert closed-loop on dev10 (scored as
 # Bench2Drive), the full DeepSight model trained on the embedded world's clips (collected,
 # annotated, pretrained and cached on first use), then that model driving dev10 closed
 # loop. See the README for what each part takes.
-demo: setup
+demo: data
 	$(BIN)/python -m deepsight.evaluate agent=expert routes=dev10 video=none
 	$(BIN)/python -m deepsight.train +ablation=full
 	$(BIN)/python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=dev10

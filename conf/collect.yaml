@@ -17,6 +17,15 @@ png_compression: 1      # bev_semantic PNGs (lossless at any level; 1 is fast)
 # DAgger: a trained run (folder or .ckpt) drives and the expert labels every state it
 # visits with its plan (anno `expert_plan`); null: the expert drives
 driver: null
+# DAgger's gate (deepsight.sim.dagger.GateConfig): the expert takes over for takeover_s
+# after the driver's infractions and after stall_s at rest where the expert would go
+gate:
+  enabled: true
+  takeover_s: 3.0
+  stall_s: 2.0
+  stall_speed: 0.3
+  go_m: 2.0
+  stuck_s: 5.0          # at rest this long after a collision: the roll-out ends there
 # DART-style noise on the executed control (deepsight.sim.noise.NoiseConfig); the label
 # each frame keeps is the expert's plan (anno `expert_plan`), so the data show recoveries
 noise:

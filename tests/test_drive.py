@@ -175,6 +175,8 @@ def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_
     clip = next(p for p in tmp_path.iterdir() if p.is_dir())
     meta = json.loads((clip / "meta.json").read_text())
     assert meta["driver"]["run"] == str(trained) and meta["driver"]["replans"] == 3
+    gate = meta["driver"]["gate"]  # who drove each frame is on record
+    assert gate["expert_steps"] + gate["learner_steps"] == 15 and gate["enabled"]
     assert len(read_anno(clip / "anno" / "00007.json.gz")["expert_plan"]) == 4
 
 

@@ -11,6 +11,9 @@ pad_history: true
 # Trajectory labels: expert_plan (the expert's planned positions, anno `expert_plan`;
 # on noisy frames the recovery) | future (the ego's recorded positions)
 labels: expert_plan
+# At rest, give pulling-away and waiting samples the same total weight (deepsight.data.balance):
+# the recorded data mostly wait, and a cloned policy then never leaves a route start.
+balance_standstill: true
 val_fraction: 0.15  # of clips, stratified by scenario type
 max_val_samples: 192
 batch_size: 8

@@ -177,9 +177,20 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                             cot=cot_index.as_source() if cot_index else None, cot_enabled=bool(cfg.cot.enabled),
                             yaw_offset=float(cfg.data.theta_offset), vision=vision, labels=cfg.data.labels,
                             pad_history=pad)
+    balance: dict[str, Any] = {}
+
+    def standstill(train_keys: list) -> Any:  # computed on the training split only
+        from deepsight.data.balance import standstill_weights
+
+        w, stats = standstill_weights(builder, train_keys)
+        log.info("%s", stats.format())
+        balance.update(stats.to_dict())
+        return w
+
     dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=cfg.data.batch_size,
                              val_fraction=cfg.data.val_fraction, num_workers=cfg.data.num_workers,
-                             max_val_samples=cfg.data.max_val_samples)
+                             max_val_samples=cfg.data.max_val_samples,
+                             train_weights=standstill if cfg.data.get("balance_standstill") else None)
     log.info("data: %d clips (%d rejected), %d train / %d val samples, %d dropped by CoT filtering",
              len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
 
@@ -237,6 +248,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
         "data": {"clips": len(clips), "rejected_clips": rejected, "train_samples": len(dm.train_keys),
                  "val_samples": len(dm.val_keys), "dropped_by_cot": dropped, "cot": cot_report,
+                 "standstill_balance": balance or None,
                  "world_targets": str(target_stats) if target_stats else None,
                  "vision_cache": str(vision_stats) if vision_stats else None},
         "timing": timing,

@@ -8,7 +8,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import lightning as L
-from torch.utils.data import DataLoader, Dataset
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
 
 from deepsight.data.clips import Clip
 from deepsight.data.samples import STEP, WAYPOINTS, SampleBuilder, SampleKey, index_samples
@@ -78,6 +80,7 @@ class DeepSightDataModule(L.LightningDataModule):
         val_fraction: float = 0.1,
         num_workers: int = 0,
         max_val_samples: int | None = None,
+        train_weights: Callable[[list[SampleKey]], Sequence[float]] | None = None,
     ):
         super().__init__()
         self.clips, self.builder, self.collate = list(clips), builder, collate
@@ -93,10 +96,17 @@ class DeepSightDataModule(L.LightningDataModule):
             self.val_keys = [self.val_keys[int(i * step)] for i in range(max_val_samples)]
         if not self.train_keys:
             raise ValueError(f"no training samples from {len(self.clips)} clips (each needs > 40 frames)")
+        # training draws samples with these weights (with replacement) instead of shuffling
+        self.train_weights = None if train_weights is None else torch.as_tensor(
+            np.asarray(train_weights(self.train_keys), dtype=np.float64))
 
     def train_dataloader(self) -> DataLoader:
+        sampler = None
+        if self.train_weights is not None:
+            sampler = WeightedRandomSampler(self.train_weights, len(self.train_keys), replacement=True)
         return DataLoader(SampleDataset(self.train_keys, self.builder), batch_size=self.batch_size,
-                          shuffle=True, collate_fn=self.collate, num_workers=self.num_workers,
+                          shuffle=sampler is None, sampler=sampler, collate_fn=self.collate,
+                          num_workers=self.num_workers,
                           persistent_workers=self.num_workers > 0, drop_last=len(self.train_keys) > self.batch_size)
 
     def val_dataloader(self) -> DataLoader:

@@ -165,6 +165,17 @@ class SampleBuilder:
             sample["cot"] = self.cot.get(clip, t) if self.cot is not None else None
         return sample
 
+    def motion(self, key: SampleKey) -> tuple[float, np.ndarray]:
+        """(speed, label waypoints [4, 2]) of a sample from its annotations alone (no
+        images): what sample weighting (`deepsight.data.balance`) looks at."""
+        clip, t = self.clips[key.clip], key.frame
+        a = clip.anno(t)
+        try:
+            speed = float(a["speed"])
+        except KeyError as e:
+            raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: missing key {e}") from e
+        return speed, self._waypoints(clip, t, a, self.pose(clip, t))
+
     def _waypoints(self, clip: FrameSource, t: int, a: dict[str, Any], pose: tuple[float, float, float]) -> np.ndarray:
         if self.labels == "expert_plan":
             plan = a.get("expert_plan")

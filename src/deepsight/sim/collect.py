@@ -4,6 +4,7 @@
 
     python -m deepsight.sim.collect ... noise.enabled=true        # DART: perturbed control, expert labels
     python -m deepsight.sim.collect ... driver=runs/train/full/seed0 # DAgger: a trained run drives
+                                                                     # (gate.*: expert takeovers)
 
 One clip per route, `<Scenario>_Embedded_Route<id>_Weather<w>`, in Bench2Drive's layout
 (`clip_writer`). Routes run in a process pool (`workers`); a finished clip is skipped and
@@ -61,6 +62,7 @@ class RouteTask:
     max_steps: int | None = None
     noise: dict | None = None  # deepsight.sim.noise.NoiseConfig (DART-style perturbations)
     driver: str | None = None  # a trained run that drives instead of the expert (DAgger)
+    gate: dict | None = None  # deepsight.sim.dagger.GateConfig: when the expert takes over from the driver
 
 
 @dataclass
@@ -99,6 +101,17 @@ class CollectSummary:
         return asdict(self)
 
 
+def frame_ranges(frames: Sequence[int]) -> list[list[int]]:
+    """Sorted frame numbers -> [[first, last], ...] runs: [1, 2, 3, 7] -> [[1, 3], [7, 7]]."""
+    out: list[list[int]] = []
+    for f in frames:
+        if out and f == out[-1][1] + 1:
+            out[-1][1] = f
+        else:
+            out.append([f, f])
+    return out
+
+
 def dir_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
 
@@ -109,9 +122,12 @@ def dir_bytes(path: Path) -> int:
 def collect_route(task: RouteTask) -> RouteResult:
     """Drive one route and write its clip (runs in a worker process): the expert drives
     (optionally with DART noise on its control), or, with `task.driver`, a trained run
-    drives and the expert's plan at each visited state is the label (DAgger)."""
+    drives and the expert's plan at each visited state is the label (DAgger); the gate
+    (`deepsight.sim.dagger`) hands the wheel to the expert for a while after the learner's
+    infractions and stalls."""
     from deepsight.metrics.bench2drive import is_success
     from deepsight.sim.agents import ExpertAgent
+    from deepsight.sim.dagger import ExpertGate, GateConfig
     from deepsight.sim.noise import DartNoise, NoiseConfig
     from deepsight.sim.world import World, WorldConfig
 
@@ -140,12 +156,20 @@ def collect_route(task: RouteTask) -> RouteResult:
         with ClipWriter(task.out, info, suite.calibration(), suite.cfg, weather,
                         task.jpeg_quality, task.png_compression) as writer:
             noise = DartNoise(NoiseConfig.from_dict(task.noise), r.seed, world.cfg.dt)
-            while not world.done and (task.max_steps is None or writer.frames < task.max_steps):
+            gate = ExpertGate(GateConfig.from_dict(task.gate))
+            expert_frames: list[int] = []
+            while not world.done and (task.max_steps is None or writer.frames < task.max_steps) \
+                    and not gate.stuck:
                 action = agent.act(obs)  # the label: the expert's plan from the state we are in
                 decision = agent.last_action
                 images = suite.render(obs.snapshot, suite.names)
                 if driver is not None:
-                    nxt = world.step(driver.act(obs))
+                    learner = driver.act(obs)  # every step, so its live history stays whole
+                    if gate.expert_drives(obs.t, obs.ego.speed, action.waypoints, world.monitor.events):
+                        expert_frames.append(writer.frames)
+                        nxt = world.step(action)
+                    else:
+                        nxt = world.step(learner)
                 elif noise.cfg.enabled:  # execute a perturbed control; the label stays the plan
                     nxt = world.step(noise.perturb(world.follower.control(action, world.ego_speed), decision, obs.t))
                 else:
@@ -156,7 +180,9 @@ def collect_route(task: RouteTask) -> RouteResult:
             extra: dict[str, Any] = {"truncated": not world.done}
             if driver is not None:
                 extra["driver"] = {"run": task.driver, "replans": len(driver.log),
-                                   "decode_failures": sum(driver.failures.values())}
+                                   "decode_failures": sum(driver.failures.values()),
+                                   "gate": {**asdict(gate.cfg), **gate.stats.to_dict(),
+                                            "expert_frames": frame_ranges(expert_frames)}}
             if noise.cfg.enabled:
                 extra["noise"] = {**asdict(noise.cfg), "episodes": noise.episodes,
                                   "steps_perturbed": noise.steps_perturbed}
@@ -262,6 +288,10 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
 
     noise = OmegaConf.to_container(cfg.noise, resolve=True) if cfg.get("noise") is not None else None
     NoiseConfig.from_dict(noise)  # and on a bad noise config
+    from deepsight.sim.dagger import GateConfig
+
+    gate = OmegaConf.to_container(cfg.gate, resolve=True) if cfg.get("gate") is not None else None
+    GateConfig.from_dict(gate)  # and on a bad gate
     t0 = time.perf_counter()
     results: list[RouteResult] = []
     todo: list[RouteTask] = []
@@ -273,7 +303,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         else:
             todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),
                                   int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps),
-                                  noise, str(cfg.driver) if cfg.get("driver") else None))
+                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate))
     bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
     if workers == 1 or len(todo) <= 1:
         for task in todo:
@@ -344,7 +374,7 @@ def format_summary(s: CollectSummary) -> str:
     for name, p in s.per_scenario.items():
         lines.append(f"  {name:<42} {p['written']:>7} {p['skipped']:>7} {p['failed']:>6} {p['frames']:>7}")
     if s.expert_not_clean:
-        lines.append(f"  {len(s.expert_not_clean)} clips where the expert's run was not a success "
+        lines.append(f"  {len(s.expert_not_clean)} clips whose drive was not a success "
                      f"(kept; meta.json has the record): {', '.join(s.expert_not_clean)}")
     for f in s.failed:
         lines.append(f"  FAILED route {f['route_id']} ({f['clip']}): {f['error']}")
