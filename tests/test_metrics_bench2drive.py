@@ -11,7 +11,9 @@ import pytest
 from deepsight.metrics import ResultsError, compute_metrics, load_results
 from deepsight.metrics.bench2drive import merge_records, penalty_factor
 from tests.b2d_records import make_record, metric_info
-from tests.conftest import shared_path
+from tests.conftest import ROOT
+
+FIXTURES = ROOT / "tests" / "fixtures" / "bench2drive"  # shipped with the tests (README there)
 
 # Published Bench2Drive v0.0.3 rows (fixtures README and the paper's Tables 1-2).
 PUBLISHED = {
@@ -24,7 +26,7 @@ PUBLISHED = {
 
 @pytest.mark.parametrize("name", sorted(PUBLISHED))
 def test_reproduces_published_numbers(name):
-    m = compute_metrics(load_results(shared_path("fixtures", "bench2drive", name)))
+    m = compute_metrics(load_results(FIXTURES / name))
     want = PUBLISHED[name]
     assert m.driving_score == pytest.approx(want["ds"], abs=0.01)
     assert m.success_rate == pytest.approx(want["sr"], abs=0.01)
@@ -38,7 +40,7 @@ def test_reproduces_published_numbers(name):
 
 
 def test_cli_prints_uniad_row(tmp_path):
-    src = shared_path("fixtures", "bench2drive", "UniAD-Base.json")
+    src = FIXTURES / "UniAD-Base.json"
     out = tmp_path / "m.json"
     run = subprocess.run([sys.executable, "-m", "deepsight.metrics", str(src), "--out", str(out)],
                          capture_output=True, text=True, check=True)
@@ -51,7 +53,7 @@ def test_cli_prints_uniad_row(tmp_path):
 
 
 def test_folder_merges_like_bench2drive(tmp_path):
-    src = shared_path("fixtures", "bench2drive", "UniAD-Base.json")
+    src = FIXTURES / "UniAD-Base.json"
     records = json.loads(src.read_text())["_checkpoint"]["records"]
     for i in range(0, len(records), 50):  # four part files, as a parallel run leaves them
         part = {"_checkpoint": {"records": [dict(r, index=j) for j, r in enumerate(records[i:i + 50])]}}
@@ -234,3 +236,10 @@ def test_cli_error_exit_code(tmp_path):
     p.write_text("[")
     run = subprocess.run([sys.executable, "-m", "deepsight.metrics", str(p)], capture_output=True, text=True)
     assert run.returncode == 2 and "bad.json" in run.stderr
+
+
+@pytest.mark.parametrize("name", ["UniAD-Base.json", "VAD.json", "UniAD-Tiny.json"])
+def test_shipped_fixtures_equal_the_reference_copies(name):
+    from tests.conftest import shared_path
+
+    assert (FIXTURES / name).read_bytes() == shared_path("fixtures", "bench2drive", name).read_bytes()

@@ -366,5 +366,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return out
 
 
-if __name__ == "__main__":
+def _entry() -> None:  # the console script: the table is printed, the dict is not an exit code
     main()
+
+
+if __name__ == "__main__":
+    _entry()

@@ -594,7 +594,11 @@ def main(cfg: Any) -> None:
     print(summary(json.loads((out / DONE).read_text())))
 
 
-if __name__ == "__main__":
+def _entry() -> None:
     import hydra
 
     hydra.main(config_path="../../../conf", config_name="pretrain", version_base="1.3")(main)()
+
+
+if __name__ == "__main__":
+    _entry()
