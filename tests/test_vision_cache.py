@@ -51,3 +51,25 @@ def test_a_different_tower_gets_its_own_cache(tmp_path):
         b = VisionFeatureCache(tiny_model(tmp_path, world="none", cot=False, vision_seed=7), CAMS, "rgb_front",
                                tmp_path / "v")
     assert a.store.dir != b.store.dir
+
+
+def test_a_clip_entry_grows_instead_of_being_replaced(tmp_path, sim_clips, monkeypatch):
+    clips = find_clips(sim_clips).clips[:1]
+    keys = index_samples(clips, stride=10)
+    with one_thread():
+        model = tiny_model(tmp_path, world="none", cot=False)
+        cache = VisionFeatureCache(model, CAMS, "rgb_front", tmp_path / "vision")
+        first = cache.prepare(clips, keys[:1], progress=False)
+        # a later prepare of other frames encodes only those and keeps the first ones
+        more = VisionFeatureCache(model, CAMS, "rgb_front", tmp_path / "vision").prepare(clips, keys, progress=False)
+        assert 0 < more.images_encoded < first.images_encoded * len(keys)
+        calls = []
+        real = model.encode_images
+        monkeypatch.setattr(model, "encode_images", lambda *a: calls.append(1) or real(*a))
+        for subset in (keys[:1], keys[1:], keys):  # every subset is served from the one entry
+            again = VisionFeatureCache(model, CAMS, "rgb_front", tmp_path / "vision")
+            assert again.prepare(clips, subset, progress=False).clips_computed == 0
+        assert not calls and len(list((tmp_path / "vision").rglob("*.pt"))) == 1
+        # another camera order is another entry, not a misread one
+        other = VisionFeatureCache(model, CAMS[::-1], "rgb_front", tmp_path / "vision")
+        assert other.prepare(clips, keys[:1], progress=False).clips_computed == 1

@@ -73,30 +73,34 @@ class VisionFeatureCache:
         todo = []
         for ci, frames in by_clip.items():
             clip, need = clips[ci], self._needed(frames)
-            fp = self._fingerprint(clip, need)
-            cached = self.store.load(clip.name, fp)
-            if cached is None:
-                todo.append((clip, need, fp))
+            cached = self._load(clip)
+            have = set() if cached is None else set(self._pairs(cached))
+            missing = [x for x in need if x not in have]
+            if missing:
+                todo.append((clip, missing, cached))
             else:
                 self._remember(clip, cached)
         was_training = self.model.training
         self.model.eval()
         try:
-            for clip, need, fp in tqdm(todo, desc="vision features", unit="clip", disable=not progress or not todo):
+            for clip, missing, cached in tqdm(todo, desc="vision features", unit="clip",
+                                              disable=not progress or not todo):
                 embeds = []
-                for i in range(0, len(need), self.batch_images):
-                    part = need[i:i + self.batch_images]
+                for i in range(0, len(missing), self.batch_images):
+                    part = missing[i:i + self.batch_images]
                     imgs = torch.stack([torch.as_tensor(clip.image(cam, f)) for cam, f in part]).numpy()
                     pix, grid = self.processor.image_patches(imgs)
                     with torch.no_grad():
                         e = self.model.encode_images(pix.to(self._device()), grid.to(self._device()))
                     embeds.append(e.reshape(len(part), -1, e.shape[-1]).to(torch.float16).cpu())
-                tensors = {"cams": torch.tensor([self._cam_index(c) for c, _ in need]),
-                           "frames": torch.tensor([f for _, f in need]), "embeds": torch.cat(embeds)}
-                self.store.save(clip.name, fp, tensors)
+                tensors = {"cams": torch.tensor([self._cam_index(c) for c, _ in missing]),
+                           "frames": torch.tensor([f for _, f in missing]), "embeds": torch.cat(embeds)}
+                if cached is not None:  # keep what an earlier prepare encoded: the entry only grows
+                    tensors = {k: torch.cat([cached[k], tensors[k]]) for k in tensors}
+                self.store.save(clip.name, self._fingerprint(clip, self._pairs(tensors)), tensors)
                 self._remember(clip, tensors)
                 stats.clips_computed += 1
-                stats.images_encoded += len(need)
+                stats.images_encoded += len(missing)
         finally:
             self.model.train(was_training)
         stats.seconds = time.perf_counter() - t0
@@ -128,9 +132,32 @@ class VisionFeatureCache:
         index = {(names[int(c)], int(f)): i for i, (c, f) in enumerate(zip(tensors["cams"], tensors["frames"], strict=True))}
         self._loaded[clip.name] = (index, tensors["embeds"])
 
-    def _fingerprint(self, clip: Clip, need: list[tuple[str, int]]) -> str:
-        wanted = hashlib.sha1(repr((self._camera_names(), need)).encode()).hexdigest()[:12]
-        return f"{clip_fingerprint(clip.path)[:12]}{wanted}"
+    def _pairs(self, tensors: dict[str, torch.Tensor]) -> list[tuple[str, int]]:
+        names = self._camera_names()
+        return [(names[int(c)], int(f)) for c, f in zip(tensors["cams"], tensors["frames"], strict=True)]
+
+    def _fingerprint(self, clip: Clip, held: list[tuple[str, int]]) -> str:
+        """This clip version (its files) + the camera order + the (camera, frame) pairs held."""
+        cams = hashlib.sha1(repr(self._camera_names()).encode()).hexdigest()[:6]
+        held_h = hashlib.sha1(repr(sorted(held, key=lambda x: (x[1], x[0]))).encode()).hexdigest()[:6]
+        return f"{clip_fingerprint(clip.path)[:12]}{cams}{held_h}"
+
+    def _load(self, clip: Clip) -> dict[str, torch.Tensor] | None:
+        """The clip's cached entry for this version of its files and this camera order,
+        whichever frames it holds (None: nothing cached). An entry is used only when its
+        name is the fingerprint of what it holds; entries written before entries could grow
+        (fingerprint: the camera order and the frames asked for then) are read too."""
+        version = clip_fingerprint(clip.path)[:12]
+        for p in sorted(self.store.dir.glob(f"{clip.name}-{version}*.pt")):
+            fp = p.name[len(clip.name) + 1:-3]
+            data = self.store.load(clip.name, fp)
+            if data is None:
+                continue
+            held = self._pairs(data)
+            legacy = hashlib.sha1(repr((self._camera_names(), held)).encode()).hexdigest()[:12]
+            if fp == self._fingerprint(clip, held) or fp == version + legacy:
+                return data
+        return None
 
     def _device(self) -> torch.device:
         return next(self.model.vlm.model.visual.parameters()).device
