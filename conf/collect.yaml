@@ -1,6 +1,7 @@
 # Clip collection: python -m deepsight.sim.collect [routes=train] [out=...] [workers=2] [max_routes=N]
 # The expert drives every route of the set with all sensors; one Bench2Drive-layout clip
-# per route (<Scenario>_Embedded_Route<id>_Weather<w>), finished clips are skipped.
+# per route (<Scenario>_Embedded_Route<id>_Weather<w>), finished clips are skipped
+# (when made with the same driver, noise and gate; otherwise the route fails, naming why).
 defaults:
   - paths: default
   - routes: train

@@ -111,6 +111,17 @@ def test_second_run_skips_finished_clips(collected):
     assert third.written == 1 and third.skipped == 1 and is_complete(clip) and not broken.exists()
 
 
+def test_a_clip_collected_otherwise_is_not_resumed(collected):
+    out, _ = collected
+    metas = {p: p.read_bytes() for p in out.glob("*/meta.json")}
+    # the expert's clean clips are there; a DART collection into the same folder must not count them as done
+    noisy = collect(small(out, noise={"enabled": True}))
+    assert noisy.written == 0 and noisy.skipped == 0 and len(noisy.failed) == 2
+    assert all("collected with {'noise': None}" in f["error"] and "give another out=" in f["error"]
+               for f in noisy.failed)
+    assert {p: p.read_bytes() for p in out.glob("*/meta.json")} == metas  # nothing rewritten or removed
+
+
 def test_collection_is_deterministic(collected, tmp_path: Path):
     out, _ = collected
     collect_clips(**small(tmp_path, max_routes=1))  # the keyword form training uses

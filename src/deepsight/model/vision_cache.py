@@ -153,7 +153,10 @@ class VisionFeatureCache:
             data = self.store.load(clip.name, fp)
             if data is None:
                 continue
-            held = self._pairs(data)
+            try:
+                held = self._pairs(data)
+            except IndexError:  # written with more cameras than this order names: another entry
+                continue
             legacy = hashlib.sha1(repr((self._camera_names(), held)).encode()).hexdigest()[:12]
             if fp == self._fingerprint(clip, held) or fp == version + legacy:
                 return data

@@ -8,7 +8,9 @@
 
 One clip per route, `<Scenario>_Embedded_Route<id>_Weather<w>`, in Bench2Drive's layout
 (`clip_writer`). Routes run in a process pool (`workers`); a finished clip is skipped and
-counted, so an interrupted collection resumes where it stopped. A route that fails is
+counted, so an interrupted collection resumes where it stopped, but only when its
+meta.json says it was made the same way (driver, DART noise, DAgger gate): a clip made
+otherwise is a failed route naming the difference, and is kept as it is. A route that fails is
 reported with its error (its unfinished clip is removed), never dropped silently. The
 summary (written / skipped / failed with reasons, frames, disk size, per scenario) is
 printed and written to `<out>/collect_summary.json`.
@@ -34,7 +36,7 @@ import traceback
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -110,6 +112,31 @@ def frame_ranges(frames: Sequence[int]) -> list[list[int]]:
         else:
             out.append([f, f])
     return out
+
+
+def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None) -> dict[str, Any]:
+    """What makes a clip's frames: who drives (a run or the expert), the DART noise (when
+    on) and the DAgger gate (with a driver); JSON-normalised, to compare with a clip's."""
+    from deepsight.sim.dagger import GateConfig
+    from deepsight.sim.noise import NoiseConfig
+
+    n = asdict(NoiseConfig.from_dict(noise))
+    out = {"driver": str(driver) if driver else None, "noise": n if n["enabled"] else None,
+           "gate": asdict(GateConfig.from_dict(gate)) if driver else None}
+    return json.loads(json.dumps(out))
+
+
+def clip_provenance(meta: Mapping[str, Any]) -> dict[str, Any]:
+    """`task_provenance` of a finished clip, from its meta.json."""
+    from deepsight.sim.dagger import GateConfig
+    from deepsight.sim.noise import NoiseConfig
+
+    drv, noise = meta.get("driver") or {}, meta.get("noise")
+    gate = drv.get("gate")
+    out = {"driver": drv.get("run"),
+           "noise": {f.name: noise[f.name] for f in fields(NoiseConfig) if f.name in noise} if noise else None,
+           "gate": {f.name: gate[f.name] for f in fields(GateConfig) if f.name in gate} if gate else None}
+    return json.loads(json.dumps(out))
 
 
 def dir_bytes(path: Path) -> int:
@@ -299,6 +326,14 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         name = clip_name(r.scenario, r.id, r.weather, r.town)
         if is_complete(out / name):
             meta = json.loads((out / name / "meta.json").read_text())
+            made, want = clip_provenance(meta), task_provenance(cfg.get("driver"), noise, gate)
+            if made != want:  # never count a clip someone else drove as done; it is kept as it is
+                diff = sorted(k for k in want if made[k] != want[k])
+                results.append(RouteResult(
+                    r.id, r.scenario, name, "failed", error=f"{out / name} exists but was collected with "
+                    f"{ {k: made[k] for k in diff} }, not { {k: want[k] for k in diff} }: give another out= "
+                    "or remove the clip"))
+                continue
             results.append(RouteResult(r.id, r.scenario, name, "skipped", int(meta["frames"]), dir_bytes(out / name)))
         else:
             todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),

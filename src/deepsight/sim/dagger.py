@@ -17,10 +17,12 @@ the clip records which frames the expert drove and why it took over (`GateStats`
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+
+from deepsight.config import ConfigError, from_dict
 
 TRIGGERS = ("collisions_layout", "collisions_pedestrian", "collisions_vehicle", "red_light",
             "stop_infraction", "outside_route_lanes")
@@ -38,21 +40,14 @@ class GateConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> GateConfig:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"dagger gate: unknown key(s) {bad}; expected some of {sorted(known)}")
-        if "infractions" in d:
-            d["infractions"] = tuple(d["infractions"])
-            unknown = sorted(set(d["infractions"]) - set(TRIGGERS))
-            if unknown:
-                raise ValueError(f"dagger gate: infractions {unknown} are not takeover triggers; "
-                                 f"expected some of {list(TRIGGERS)}")
-        cfg = cls(**d)
+        cfg = from_dict(cls, d, "collect gate")
+        unknown = sorted(set(cfg.infractions) - set(TRIGGERS))
+        if unknown:
+            raise ConfigError(f"collect gate.infractions: {unknown} are not takeover triggers; "
+                              f"expected some of {list(TRIGGERS)}")
         for k in ("takeover_s", "stall_s", "stall_speed", "go_m", "stuck_s"):
             if getattr(cfg, k) < 0:
-                raise ValueError(f"dagger gate: {k} must be >= 0, got {getattr(cfg, k)}")
+                raise ConfigError(f"collect gate.{k} must be >= 0, got {getattr(cfg, k)}")
         return cfg
 
 
