@@ -20,6 +20,9 @@ loss:  # Eq. 5
   traj: 1.0
   cot: 1.0
   world: 1.0
+  # > 0: action tokens learn a Gaussian of this many metres over the cells around the
+  # label instead of the one-hot cell (model.config.LossWeights; 0 = the paper's CE)
+  traj_sigma: 0.0
 actions:  # deepsight.model.config.ActionTokenConfig
   scheme: grid  # grid (the paper's K cells) | pixel_offset (the released code's)
   x_min: -4.0

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
-from deepsight.model.config import LossWeights
+from deepsight.model.config import ConfigError, LossWeights
 from deepsight.model.deepsight import DeepSightModel, qwen2_5_vl_3b_config
 from deepsight.model.text import COMMANDS, EGO_DIM, ego_vector
 from deepsight.model.tokenizer import TokenIds, build_tokenizer
@@ -260,3 +261,55 @@ def test_random_frozen_vision_tower_is_shared_across_run_seeds(tmp_path):
     c, d = (tiny_model(tmp_path, seed=s, vision_seed=None) for s in (0, 1))
     vc, vd = (dict(m.vlm.model.visual.named_parameters()) for m in (c, d))
     assert not all(torch.equal(vc[k], vd[k]) for k in vc)
+
+
+@pytest.mark.parametrize("scheme", ["grid", "pixel_offset"])
+def test_soft_trajectory_labels_weigh_cells_by_distance(tmp_path, scheme):
+    """loss.traj_sigma: each action target becomes a Gaussian over the tokens around it
+    (same axis for pixel_offset); a vanishing sigma is the one-hot CE again."""
+    model = tiny_model(tmp_path, scheme=scheme, loss=LossWeights(traj_sigma=1.0))
+    a = model.actions
+    xy = a.coordinates()
+    j = int(np.argmin(np.abs(xy[:, 0] - (0 if scheme == "pixel_offset" else 10.0)) + np.abs(xy[:, 1] - 2.0)))
+    q = model._soft_action_targets(torch.tensor([j]))[0].numpy()
+    assert q.sum() == pytest.approx(1.0, abs=1e-5) and q.argmax() == j
+    if scheme == "grid":
+        d2 = ((xy - xy[j]) ** 2).sum(1)
+    else:
+        d2 = np.where(xy[:, 0] == xy[j, 0], (xy[:, 1] - xy[j, 1]) ** 2, np.inf)
+        assert q[xy[:, 0] != xy[j, 0]].max() == 0.0  # an x token never weighs a y token
+    near = int(np.argmin(np.where(d2 > 0, d2, np.inf)))  # a closest other token
+    assert q[near] / q[j] == pytest.approx(np.exp(-d2[near] / 2), rel=1e-4)
+
+    b = batch_of(model)
+    with torch.no_grad():
+        soft = model(b).losses["traj"]
+        model.cfg.loss = LossWeights(traj_sigma=1e-3)  # far below a cell: the one-hot label
+        sharp = model(b).losses["traj"]
+        model.cfg.loss = LossWeights()
+        hard = model(b).losses["traj"]
+    assert sharp == pytest.approx(float(hard), rel=1e-5) and torch.isfinite(soft)
+
+
+def test_soft_labels_rank_a_near_miss_above_a_far_one(tmp_path):
+    """The point of traj_sigma: logits that put the mass 1 cell from the label lose less than
+    logits 10 cells away; one-hot CE scores both the same."""
+    model = tiny_model(tmp_path, loss=LossWeights(traj_sigma=1.0))
+    a, K = model.actions, model.ids.action_count
+    xy = a.coordinates()
+    j = int(np.argmin(np.abs(xy[:, 0] - 10) + np.abs(xy[:, 1])))
+    near = int(np.argmin(np.abs(xy[:, 0] - 10) + np.abs(xy[:, 1] - 1)))
+    far = int(np.argmin(np.abs(xy[:, 0] - 10) + np.abs(xy[:, 1] - 7)))
+    q = model._soft_action_targets(torch.tensor([j]))
+
+    def loss(peak: int) -> float:
+        logits = torch.zeros(1, K)
+        logits[0, peak] = 8.0
+        return float(-(q * logits.log_softmax(-1)).sum())
+
+    assert loss(j) < loss(near) < loss(far)
+
+
+def test_negative_traj_sigma_is_refused():
+    with pytest.raises(ConfigError, match="loss.traj_sigma"):
+        LossWeights(traj_sigma=-0.5)

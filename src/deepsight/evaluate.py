@@ -328,10 +328,11 @@ def format_agent(a: dict) -> str:
     rate = a["cot_trigger_rate"]
     lines = [f"agent: {a['replans']} replans over {a['routes']} routes; "
              f"decode failures {a['decode_failures']} ({a['decode_fallback']}); "
-             f"CoT trigger rate {'n/a' if rate is None else f'{100 * rate:.1f} %'} ({a['cot_fired']})",
-             f"  latency per replan: mean {lat['mean']:.3f} s, p95 {lat['p95']:.3f} s"
-             + ("  (" + ", ".join(f"{k} {v:.3f}" for k, v in a["latency_parts_s"].items()) + ")"
-                if a["latency_parts_s"] else "")]
+             f"CoT trigger rate {'n/a' if rate is None else f'{100 * rate:.1f} %'} ({a['cot_fired']})"]
+    if lat["mean"] is not None:  # agents that time their replans
+        lines.append(f"  latency per replan: mean {lat['mean']:.3f} s, p95 {lat['p95']:.3f} s"
+                     + ("  (" + ", ".join(f"{k} {v:.3f}" for k, v in a["latency_parts_s"].items()) + ")"
+                        if a["latency_parts_s"] else ""))
     for reason, n in sorted(a["decode_failure_reasons"].items(), key=lambda kv: -kv[1]):
         lines.append(f"  decode failure x{n}: {reason}")
     return "\n".join(lines)

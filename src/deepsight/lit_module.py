@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from deepsight.data.samples import constant_velocity
-from deepsight.metrics.open_loop import l2_errors
+from deepsight.metrics.open_loop import l2_errors, manoeuvre_masks
 
 
 @dataclass
@@ -63,7 +63,7 @@ class DeepSightLitModule(L.LightningModule):
         return out.loss
 
     def on_validation_epoch_start(self) -> None:
-        self._val = {"l2": [], "l2_cv": [], "fail": []}
+        self._val = {"l2": [], "l2_cv": [], "fail": [], "gt": [], "speed": []}
         self.decode_failures = {}
 
     def validation_step(self, batch: Any, batch_idx: int) -> None:
@@ -79,6 +79,8 @@ class DeepSightLitModule(L.LightningModule):
         pred = np.stack([p.waypoints for p in preds])
         self._val["l2"].append(l2_errors(pred, gt))
         self._val["l2_cv"].append(l2_errors(constant_velocity(batch.speed.cpu().numpy()), gt))
+        self._val["gt"].append(gt)
+        self._val["speed"].append(batch.speed.cpu().numpy())
         self._val["fail"] += [not p.ok for p in preds]
         for p in preds:
             if not p.ok:
@@ -94,6 +96,13 @@ class DeepSightLitModule(L.LightningModule):
         self.log("val/l2_avg", float(l2.mean()), prog_bar=True)
         self.log("val/l2_cv_avg", float(cv.mean()))
         self.log("val/l2_ratio_to_cv", float(l2.mean() / max(cv.mean(), 1e-6)))
+        # the manoeuvres closed loop hinges on, where the all-sample average hides them
+        masks = manoeuvre_masks(np.concatenate(self._val["gt"]), np.concatenate(self._val["speed"]))
+        for name, mask in masks.items():
+            self.log(f"val/{name}_samples", float(mask.sum()))
+            if mask.any():
+                self.log(f"val/l2_{name}", float(l2[mask].mean()))
+                self.log(f"val/l2_{name}_ratio_to_cv", float(l2[mask].mean() / max(cv[mask].mean(), 1e-6)))
         self.log("val/decode_failures", float(np.sum(self._val["fail"])))
         self.log("val/samples", float(len(l2)))
 

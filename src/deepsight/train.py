@@ -78,7 +78,8 @@ def sample_inputs(cfg: DictConfig, clips: list[Clip], model: DeepSightModel, tar
         "pad_history": bool(cfg.data.pad_history), "theta_offset": float(cfg.data.theta_offset),
         "labels": str(cfg.data.labels), "stride": int(cfg.data.stride),
         "jpeg_quality": quality[0] if len(quality) == 1 else None,
-        "vision_tower": hash_weights(model.vlm.model.visual),
+        # a frozen tower's fingerprint; a trained one is part of the checkpoint's weights
+        "vision_tower": hash_weights(model.vlm.model.visual) if model.cfg.model.freeze_vision else None,
         "world_target_encoder": str(getattr(targets.encoder, "source", "")) if targets is not None else None,
         "world_target_fingerprint": targets.encoder.fingerprint() if targets is not None else None,
     }
@@ -274,6 +275,11 @@ def summary(record: dict[str, Any], path: Path) -> str:
         lines.append(f"  val L2 (m): {horizons}  avg {m['val/l2_avg']:.3f} vs constant velocity "
                      f"{m['val/l2_cv_avg']:.3f} (ratio {m['val/l2_ratio_to_cv']:.2f}); "
                      f"decode failures {int(m['val/decode_failures'])} of {int(m['val/samples'])}")
+    for name in ("turn", "brake"):  # the subsets constant velocity gets wrong
+        if f"val/l2_{name}" in m:
+            lines.append(f"  val L2 on {name} samples ({int(m[f'val/{name}_samples'])}): "
+                         f"{m[f'val/l2_{name}']:.3f} (ratio to constant velocity "
+                         f"{m[f'val/l2_{name}_ratio_to_cv']:.2f})")
     for reason, n in sorted(record.get("decode_failures", {}).items(), key=lambda kv: -kv[1]):
         lines.append(f"    decode failure x{n}: {reason}")
     losses = "  ".join(f"{k.removeprefix('val/loss_')} {v:.3f}" for k, v in m.items() if k.startswith("val/loss_"))

@@ -27,31 +27,16 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
 import torch
 
 from deepsight.data.samples import SampleBuilder, SampleKey
 from deepsight.drive.live import LiveFrames, LiveVision
 from deepsight.model.run import load_run
-from deepsight.sim.agents import to_ego, to_world
+from deepsight.sim.agents import HeldPlan
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.state import MapGeometry, Observation, Trajectory
 
 FALLBACK = "constant velocity straight ahead at the current speed"
-
-
-def resample(plan: np.ndarray, dt: float, elapsed: float, steps: int) -> np.ndarray:
-    """Positions [steps, 2] at elapsed + dt, .. elapsed + steps*dt along a plan [N, 2] whose
-    point k is at (k + 1) * dt (the origin at 0), extrapolated at the last segment's velocity."""
-    pts = np.vstack([np.zeros((1, 2)), np.asarray(plan, float)])
-    times = dt * np.arange(len(pts))
-    want = elapsed + dt * np.arange(1, steps + 1)
-    out = np.stack([np.interp(want, times, pts[:, i]) for i in range(2)], 1)
-    late = want > times[-1]
-    if late.any():
-        v = (pts[-1] - pts[-2]) / dt
-        out[late] = pts[-1] + v * (want[late] - times[-1])[:, None]
-    return out
 
 
 class DeepSightAgent:
@@ -86,9 +71,7 @@ class DeepSightAgent:
         # pad_history: a route starts at rest, so the history before frame 0 is frame 0
         self.builder = SampleBuilder([self.frames], self.cameras, self.history_camera, yaw_offset=self.yaw_offset,
                                      vision=self.vision, pad_history=True, with_targets=False)
-        self.plan: np.ndarray | None = None  # [A, 2] ego frame at the replan
-        self.plan_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self.plan_t = 0.0
+        self.held = HeldPlan(self.dt)
         self.log: list[dict[str, Any]] = []
         self.failures: dict[str, int] = {}
         self.cot_fired = 0
@@ -113,13 +96,11 @@ class DeepSightAgent:
             self.failures[pred.reason] = self.failures.get(pred.reason, 0) + 1
         if pred.cot is not None:
             self.cot_fired += 1
-        self.plan = np.asarray(pred.waypoints, float)
-        self.plan_pose = (obs.ego.x, obs.ego.y, obs.ego.yaw)
-        self.plan_t = obs.t
+        self.held.set(pred.waypoints, obs)
         self.log.append({"frame": t, "t": round(obs.t, 3), "speed": round(float(sample["speed"]), 3),
                          "target_point": [round(float(v), 3) for v in sample["target_point"]],
                          "command": int(sample["command"]),
-                         "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in self.plan],
+                         "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in self.held.plan],
                          "ok": bool(pred.ok), "reason": pred.reason, "cot": pred.cot,
                          "cot_truncated": bool(pred.cot_truncated), "world_error": None,
                          "latency_s": round(t2 - t0, 5),
@@ -127,13 +108,9 @@ class DeepSightAgent:
 
     def act(self, obs: Observation) -> Trajectory:
         t = self.frames.add(obs)
-        if self.plan is None or t % self.every == 0:
+        if self.held.plan is None or t % self.every == 0:
             self._replan(t, obs)
-        elapsed = obs.t - self.plan_t
-        if elapsed < 1e-9:
-            return Trajectory(self.plan.copy(), self.dt)
-        world = to_world(resample(self.plan, self.dt, elapsed, len(self.plan)), *self.plan_pose)
-        return Trajectory(to_ego(world, obs.ego.x, obs.ego.y, obs.ego.yaw), self.dt)
+        return self.held.now(obs)
 
     def finish(self) -> dict[str, Any]:
         """The route's log and counters (the evaluator writes predictions.jsonl, agent.json)."""

@@ -26,3 +26,15 @@ def l2_at(errors: np.ndarray, step: int, convention: str = "stp3") -> float:
     if convention == "uniad":
         return float(errors[:, step - 1].mean())
     raise ValueError(f"unknown L2 convention {convention!r} (stp3 | uniad)")
+
+
+def manoeuvre_masks(gt: np.ndarray, speed: np.ndarray, dt: float = 0.5) -> dict[str, np.ndarray]:
+    """Which samples show the manoeuvres a constant-velocity copy gets wrong, from the labels
+    gt [N, T, 2] (ego frame, x forward, y right) and the current speed [N] m/s:
+    `turn`: the last waypoint lies more than 1 m to either side (turns, lane changes,
+    swerves); `brake`: moving (> 2 m/s) and the last waypoint short of half the distance
+    constant velocity would cover. Averages over all samples hide both (most go straight on)."""
+    gt, speed = np.asarray(gt, dtype=np.float64), np.asarray(speed, dtype=np.float64)
+    horizon = dt * gt.shape[1]
+    return {"turn": np.abs(gt[:, -1, 1]) > 1.0,
+            "brake": (speed > 2.0) & (gt[:, -1, 0] < 0.5 * speed * horizon)}

@@ -190,11 +190,22 @@ class ActionTokenConfig:
 
 @dataclass
 class LossWeights:
-    """Eq. 5: L = traj * CE(traj) + cot * CE(CoT) + world * L_world."""
+    """Eq. 5: L = traj * CE(traj) + cot * CE(CoT) + world * L_world.
+
+    `traj_sigma` > 0 (metres) trains each action token against a Gaussian over the cells
+    around its target instead of the one-hot cell (not in the paper, which uses plain CE;
+    0 keeps it). One-hot CE over K cells rewards only the exact cell, so a small model
+    trained briefly gets no signal that a plan 1 m left of the label beats one 10 m off.
+    """
 
     traj: float = 1.0
     cot: float = 1.0
     world: float = 1.0
+    traj_sigma: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.traj_sigma < 0:
+            raise ConfigError(f"loss.traj_sigma={self.traj_sigma}: must be >= 0 (metres; 0 = one-hot CE)")
 
 
 @dataclass

@@ -351,12 +351,16 @@ class DeepSightModel(nn.Module):
         logits = self.vlm.lm_head(h[:, :-1][sel]).float()  # [N_targets, V]
         ce = F.cross_entropy(logits, target[sel], reduction="none")
         kind = kind[sel]
+        a0, na = self.ids.action_first, self.ids.action_count
+        is_action = (target[sel] >= a0) & (target[sel] < a0 + na)
+        if self.cfg.loss.traj_sigma > 0:  # action tokens against a Gaussian over nearby cells
+            q = self._soft_action_targets(target[sel][is_action] - a0)  # [N_act, K]
+            ce = ce.clone()
+            ce[is_action] = -(q * logits[is_action].log_softmax(-1)[:, a0: a0 + na]).sum(-1)
         losses = {"traj": ce[kind == KIND_TRAJ].mean()}
         if self.cfg.model.cot:
             losses["cot"] = ce[kind == KIND_COT].mean()
 
-        is_action = (target[sel] >= self.ids.action_first) & (target[sel] < self.ids.action_first + self.ids.action_count)
-        a0, na = self.ids.action_first, self.ids.action_count
         traj_logits = logits[is_action].view(B, -1, logits.shape[-1])[..., a0: a0 + na]  # [B, A, K]
         cot_logits = logits[kind == KIND_COT] if self.cfg.model.cot else None
         world_pred = code_logits = None
@@ -371,6 +375,18 @@ class DeepSightModel(nn.Module):
         weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world}
         loss = sum(weight[k] * v for k, v in losses.items())
         return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits)
+
+    def _soft_action_targets(self, index: torch.Tensor) -> torch.Tensor:
+        """Soft labels [N, K] for action-token indices [N] (0-based in the action block):
+        exp(-d^2 / 2 sigma^2) over the tokens' metric distance d to the target, normalised;
+        pixel_offset tokens only weigh tokens of the same axis."""
+        xy = torch.as_tensor(self.actions.coordinates(), dtype=torch.float32, device=index.device)  # [K, 2]
+        if self.actions.cfg.scheme == "grid":
+            d2 = torch.cdist(xy[index], xy).square()
+        else:  # column 0: the axis (0 = x, 1 = y), column 1: the offset in metres
+            d2 = (xy[index, 1:] - xy[None, :, 1]).square()
+            d2 = d2.masked_fill(xy[index, :1] != xy[None, :, 0], float("inf"))
+        return torch.softmax(-d2 / (2 * self.cfg.loss.traj_sigma ** 2), dim=-1)
 
     # -- inference --------------------------------------------------------------------
     def _grammar(self, constrained: bool, force_cot: bool | None = None) -> Generator[_Force | _Choose, int, _Parsed]:

@@ -100,6 +100,44 @@ class ScriptedAgent:
         return out
 
 
+def resample(plan: np.ndarray, dt: float, elapsed: float, steps: int) -> np.ndarray:
+    """Positions [steps, 2] at elapsed + dt, .. elapsed + steps*dt along a plan [N, 2] whose
+    point k is at (k + 1) * dt (the origin at 0), extrapolated at the last segment's velocity."""
+    pts = np.vstack([np.zeros((1, 2)), np.asarray(plan, float)])
+    times = dt * np.arange(len(pts))
+    want = elapsed + dt * np.arange(1, steps + 1)
+    out = np.stack([np.interp(want, times, pts[:, i]) for i in range(2)], 1)
+    late = want > times[-1]
+    if late.any():
+        v = (pts[-1] - pts[-2]) / dt
+        out[late] = pts[-1] + v * (want[late] - times[-1])[:, None]
+    return out
+
+
+class HeldPlan:
+    """A plan made at one replan, handed to the follower at every step until the next: the
+    same plan re-sampled along time from the replan (0.5 .. 2.0 s after *now*) and
+    expressed in the current ego frame, so the follower always gets positions `dt` apart
+    starting at the ego, as the expert's own plans are."""
+
+    def __init__(self, dt: float):
+        self.dt = dt
+        self.plan: np.ndarray | None = None  # [A, 2] ego frame at the replan
+        self.pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.t = 0.0
+
+    def set(self, plan: np.ndarray, obs: Observation) -> None:
+        self.plan = np.asarray(plan, float)
+        self.pose, self.t = (obs.ego.x, obs.ego.y, obs.ego.yaw), obs.t
+
+    def now(self, obs: Observation) -> Trajectory:
+        elapsed = obs.t - self.t
+        if elapsed < 1e-9:
+            return Trajectory(self.plan.copy(), self.dt)
+        world = to_world(resample(self.plan, self.dt, elapsed, len(self.plan)), *self.pose)
+        return Trajectory(to_ego(world, obs.ego.x, obs.ego.y, obs.ego.yaw), self.dt)
+
+
 def to_ego(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
     """World points [N, 2] -> ego frame (x forward, y right)."""
     c, s = np.cos(yaw), np.sin(yaw)
