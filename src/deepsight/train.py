@@ -17,6 +17,7 @@ from typing import Any
 
 import hydra
 import lightning as L
+import numpy as np
 import torch
 from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
 from lightning.pytorch.loggers import CSVLogger, WandbLogger
@@ -179,19 +180,28 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                             yaw_offset=float(cfg.data.theta_offset), vision=vision, labels=cfg.data.labels,
                             pad_history=pad)
     balance: dict[str, Any] = {}
+    keyframe_gain = float(cfg.data.get("keyframe_gain") or 0.0)
+    weighted = bool(cfg.data.get("balance_standstill")) or keyframe_gain > 0
 
-    def standstill(train_keys: list) -> Any:  # computed on the training split only
-        from deepsight.data.balance import standstill_weights
+    def train_weights(train_keys: list) -> Any:  # computed on the training split only
+        from deepsight.data.balance import keyframe_weights, motions, standstill_weights
 
-        w, stats = standstill_weights(builder, train_keys)
-        log.info("%s", stats.format())
-        balance.update(stats.to_dict())
+        speed, wp = motions(builder, train_keys)
+        w = np.ones(len(train_keys))
+        if cfg.data.get("balance_standstill"):
+            ws, stats = standstill_weights(speed, wp)
+            log.info("%s", stats.format())
+            balance["standstill"], w = stats.to_dict(), w * ws
+        if keyframe_gain > 0:
+            wk, kstats = keyframe_weights(speed, wp, keyframe_gain)
+            log.info("%s", kstats.format())
+            balance["keyframes"], w = kstats.to_dict(), w * wk
         return w
 
     dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=cfg.data.batch_size,
                              val_fraction=cfg.data.val_fraction, num_workers=cfg.data.num_workers,
                              max_val_samples=cfg.data.max_val_samples,
-                             train_weights=standstill if cfg.data.get("balance_standstill") else None)
+                             train_weights=train_weights if weighted else None)
     log.info("data: %d clips (%d rejected), %d train / %d val samples, %d dropped by CoT filtering",
              len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
 
@@ -249,7 +259,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
         "data": {"clips": len(clips), "rejected_clips": rejected, "train_samples": len(dm.train_keys),
                  "val_samples": len(dm.val_keys), "dropped_by_cot": dropped, "cot": cot_report,
-                 "standstill_balance": balance or None,
+                 "sample_weights": balance or None,
                  "world_targets": str(target_stats) if target_stats else None,
                  "vision_cache": str(vision_stats) if vision_stats else None},
         "timing": timing,
