@@ -15,8 +15,8 @@ from deepsight.data.samples import (
     SampleKey,
     constant_velocity,
     index_samples,
-    to_ego,
 )
+from deepsight.geometry import to_ego
 from tests.clip_fixture import CAMS, arc_pose, write_clip
 
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from deepsight.evaluate import evaluate_agent
-from deepsight.sim.agents import ExpertAgent, to_ego
+from deepsight.geometry import to_ego
+from deepsight.sim.agents import ExpertAgent
 from deepsight.sim.bev import BevConfig, world_to_bev
 from deepsight.sim.records import metric_info_path
 from deepsight.sim.replay import (

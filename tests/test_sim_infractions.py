@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from deepsight.evaluate import drive
+from deepsight.geometry import to_ego
 from deepsight.metrics.bench2drive import (
     INFRACTION_KEYS,
     PENALTIES,
@@ -16,7 +17,7 @@ from deepsight.metrics.bench2drive import (
     is_success,
     penalty_factor,
 )
-from deepsight.sim.agents import ConstantSpeedAgent, ExpertAgent, ScriptedAgent, to_ego
+from deepsight.sim.agents import ConstantSpeedAgent, ExpertAgent, ScriptedAgent
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.roads import RouteFrame
 from deepsight.sim.state import Control, Trajectory

@@ -87,6 +87,28 @@ def test_train_writes_checkpoint_and_results(tmp_path, sim_clips, ablation):
     assert (out / "csv" / "metrics.csv").is_file()
 
 
+def test_a_trained_vision_tower_soft_labels_and_keyframe_weights(tmp_path, sim_clips):
+    """The recipe's options together: the tower trains (no feature cache, no frozen
+    fingerprint), action tokens learn soft labels, samples carry keyframe weights."""
+    import torch
+
+    from deepsight.model.run import load_run
+
+    rec = run(tmp_path, sim_clips, "no_wm_no_cot", "model.freeze_vision=false", "model.cache_vision=false",
+              "loss.traj_sigma=1.0", "data.keyframe_gain=1.0")
+    assert rec["config"]["loss"]["traj_sigma"] == 1.0
+    kf = rec["data"]["sample_weights"]["keyframes"]
+    assert kf["samples"] == rec["data"]["train_samples"] and kf["gain"] == 1.0
+    assert 0 <= kf["keyframes"] <= kf["samples"]
+    loaded = load_run(tmp_path / "no_wm_no_cot")  # the trained tower comes back with the run
+    ckpt = tmp_path / "no_wm_no_cot" / "checkpoints" / "last.ckpt"
+    state = torch.load(ckpt, weights_only=True)["state_dict"]
+    assert loaded.inputs["vision_tower"] is None  # no frozen fingerprint to hold it to
+    name = next(k for k in state if ".visual." in k and k.endswith("weight"))
+    assert torch.equal(loaded.model.state_dict()[name.removeprefix("model.")], state[name])
+    assert any(p.requires_grad for p in loaded.model.vlm.model.visual.parameters())
+
+
 def test_resume_and_finished_runs(tmp_path, sim_clips):
     first = run(tmp_path, sim_clips, "no_wm_no_cot")
     again = run(tmp_path, sim_clips, "no_wm_no_cot")  # finished: not trained again

@@ -26,6 +26,8 @@ from typing import Any
 
 import torch
 
+from deepsight.atomic import atomic_path, write_text_atomic
+
 
 class CacheError(RuntimeError):
     """A cache file that cannot be used; the message names it and the fix."""
@@ -66,14 +68,9 @@ def clip_fingerprint(clip_dir: Path, subdirs: Iterable[str] = ("anno",), mtimes:
 
 
 def atomic_save(obj: Any, path: Path) -> None:
-    """torch.save to `path` via a temp file in the same folder and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    """torch.save to `path`, atomically."""
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 class TensorStore:
@@ -110,9 +107,7 @@ class TensorStore:
             self.dir.mkdir(parents=True, exist_ok=True)
             m = self.dir / "manifest.json"
             if not m.is_file():
-                tmp = m.with_name(f".manifest.{os.getpid()}.tmp")
-                tmp.write_text(json.dumps(self.key_parts, indent=1, sort_keys=True, default=str))
-                os.replace(tmp, m)
+                write_text_atomic(m, json.dumps(self.key_parts, indent=1, sort_keys=True, default=str))
             self._manifest_written = True
         atomic_save(tensors, p)
         for old in p.parent.glob(f"{Path(item).name}-*.pt"):  # older versions of this item

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
 import sys
 import time
 import traceback
@@ -45,6 +44,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from deepsight.atomic import write_json_atomic, write_text_atomic
 from deepsight.metrics.bench2drive import (
     Bench2DriveMetrics,
     Results,
@@ -53,7 +53,6 @@ from deepsight.metrics.bench2drive import (
     load_results,
     merge_records,
 )
-from deepsight.runinfo import write_json_atomic
 from deepsight.sim.agents import Agent
 from deepsight.sim.records import metric_info_path, result_path, route_id, write_route
 from deepsight.sim.routes import RouteSpec
@@ -120,10 +119,7 @@ def predictions_path(out_dir: str | Path, route: RouteSpec) -> Path:
 
 
 def write_jsonl(path: Path, rows: list[dict]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text("".join(json.dumps(r, separators=(",", ":")) + "\n" for r in rows))
-    tmp.replace(path)
+    write_text_atomic(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in rows))
 
 
 def run_route(agent: Agent, route: RouteSpec, world: World, out_dir: str | Path,

@@ -23,6 +23,7 @@ from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQ
 from lightning.pytorch.loggers import CSVLogger, WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
+from deepsight.atomic import write_json_atomic
 from deepsight.data.clips import Clip, find_clips
 from deepsight.data.datamodule import DeepSightDataModule, select_keys
 from deepsight.data.samples import SampleBuilder
@@ -30,7 +31,7 @@ from deepsight.lit_module import DeepSightLitModule, OptimConfig
 from deepsight.model.config import DeepSightConfig, WorldSpec
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import config_record, tokenizer_record
-from deepsight.runinfo import run_record, write_json_atomic
+from deepsight.runinfo import run_record
 
 log = logging.getLogger("deepsight.train")
 CONF = str(Path(__file__).resolve().parents[2] / "conf")

@@ -30,6 +30,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from deepsight.geometry import wrap_angle
+
 log = logging.getLogger(__name__)
 
 # Cue names of docs/data_format.md. Long-tail cues need knowledge beyond lane following
@@ -161,7 +163,7 @@ def describe_motion(speeds: list[float], thetas: list[float], hz: float) -> Moti
         label = "cruising"
     dyaw = 0.0
     for a, b in zip(thetas, thetas[1:], strict=False):  # unwrap step by step
-        dyaw += (b - a + math.pi) % (2 * math.pi) - math.pi
+        dyaw += wrap_angle(b - a)
     turn = ""
     if abs(dyaw) > TURN_ANGLE and v_now > TURN_SPEED:
         turn = "right" if dyaw > 0 else "left"

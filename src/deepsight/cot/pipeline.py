@@ -26,8 +26,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -37,6 +35,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from deepsight.atomic import atomic_path
 from deepsight.cache import clip_fingerprint as shared_clip_fingerprint
 from deepsight.config import from_dict
 from deepsight.cot.annotators import (
@@ -242,18 +241,10 @@ def _load_cache(path: Path, fingerprint: str) -> dict[int, str] | None:
 
 
 def _write_cache(path: Path, header: dict[str, Any], raws: dict[int, str]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps({"_header": header}) + "\n")
-            for frame in sorted(raws):
-                f.write(json.dumps({"frame": frame, "raw": raws[frame]}) + "\n")
-        os.chmod(tmp, 0o644)  # mkstemp makes it private; a shared cache is read by others
-        os.replace(tmp, path)  # atomic: a reader sees the old file or the new one
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, tmp.open("w") as f:
+        f.write(json.dumps({"_header": header}) + "\n")
+        for frame in sorted(raws):
+            f.write(json.dumps({"frame": frame, "raw": raws[frame]}) + "\n")
 
 
 # --------------------------------------------------------------------------- pipeline

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from deepsight.data.clips import Clip, ClipError
+from deepsight.geometry import to_ego
 
 STEP = 5  # 0.5 s at 10 Hz: the spacing of waypoints, history frames and world-target frames
 WAYPOINTS = 4  # 2 s horizon
@@ -52,13 +53,6 @@ class VisionSource(Protocol):
 class SampleKey:
     clip: int  # index into the clip list
     frame: int
-
-
-def to_ego(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
-    """World points [..., 2] into the ego frame at (x, y, yaw): x forward, y right."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    d = np.asarray(points, dtype=np.float64) - np.array([x, y])
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
 
 
 def history_frames(t: int, n: int = WAYPOINTS, pad: bool = True) -> list[int]:

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +21,7 @@ from pathlib import Path
 from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
 from transformers import AutoTokenizer, PreTrainedTokenizerBase, PreTrainedTokenizerFast
 
+from deepsight.atomic import atomic_path
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig
 from deepsight.model.text import tokenizer_corpus
@@ -141,10 +140,6 @@ def tiny_tokenizer(corpus: Sequence[str], vocab_size: int, specials: Sequence[st
                                       initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
                                       show_progress=False)
         bpe.train_from_iterator(corpus, trainer=trainer)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # write then rename: parallel sweep jobs may build the same file at once
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        os.close(fd)
-        bpe.save(tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:  # parallel sweep jobs may build the same file at once
+            bpe.save(str(tmp))
     return PreTrainedTokenizerFast(tokenizer_file=str(path), pad_token=PAD, eos_token=EOS)

@@ -14,6 +14,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from deepsight.geometry import to_ego, to_world
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.roads import RouteFrame
 from deepsight.sim.state import Control, MapGeometry, Observation, Trajectory
@@ -136,17 +137,3 @@ class HeldPlan:
             return Trajectory(self.plan.copy(), self.dt)
         world = to_world(resample(self.plan, self.dt, elapsed, len(self.plan)), *self.pose)
         return Trajectory(to_ego(world, obs.ego.x, obs.ego.y, obs.ego.yaw), self.dt)
-
-
-def to_ego(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
-    """World points [N, 2] -> ego frame (x forward, y right)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    d = np.asarray(points, float) - np.array([x, y])
-    return np.stack([d[:, 0] * c + d[:, 1] * s, -d[:, 0] * s + d[:, 1] * c], axis=1)
-
-
-def to_world(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
-    """Ego-frame points [N, 2] -> world."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    p = np.asarray(points, float)
-    return np.stack([x + p[:, 0] * c - p[:, 1] * s, y + p[:, 0] * s + p[:, 1] * c], axis=1)

@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from deepsight.geometry import box_corners
 from deepsight.metrics.bench2drive import INFRACTION_KEYS
 from deepsight.sim.scenarios.actors import Prop, Traffic, Walker
 from deepsight.sim.state import CAR, EMERGENCY, TRUCK, WALKER
@@ -51,13 +52,6 @@ EDGE_TYPE = "static.guardrail"  # what the road edge is called in messages (CARL
 
 def _at(p: np.ndarray) -> str:
     return f"(x={round(float(p[0]), 3)}, y={round(float(p[1]), 3)}, z=0.0)"
-
-
-def rect_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    hl, hw = length / 2, width / 2
-    local = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw]])
-    return local @ np.array([[c, s], [-s, c]]) + np.array([x, y])
 
 
 def rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
@@ -147,7 +141,7 @@ class InfractionMonitor:
         e = w.ego
         # highway-env's collision response keeps solid objects just touching the ego, so
         # contact is tested on a footprint grown by CONTACT_M
-        ego_c = rect_corners(e.position[0], e.position[1], e.heading, e.LENGTH + 2 * CONTACT_M, e.WIDTH + 2 * CONTACT_M)
+        ego_c = box_corners(e.position[0], e.position[1], e.heading, e.LENGTH + 2 * CONTACT_M, e.WIDTH + 2 * CONTACT_M)
         r_ego = e.diagonal / 2
         touching: set[int] = set()
         touched = e.touched  # contacts highway-env resolved within this step's physics
@@ -155,7 +149,7 @@ class InfractionMonitor:
             if obj.info.id not in touched:
                 if np.linalg.norm(obj.position - e.position) > r_ego + obj.diagonal / 2 + CONTACT_M:
                     continue
-                if not rects_overlap(ego_c, rect_corners(obj.position[0], obj.position[1], obj.heading,
+                if not rects_overlap(ego_c, box_corners(obj.position[0], obj.position[1], obj.heading,
                                                          obj.LENGTH, obj.WIDTH)):
                     continue
             info = obj.info

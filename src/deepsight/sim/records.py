@@ -16,11 +16,10 @@ single message of any kind, and "Failed" when the route was stopped early.
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from deepsight.atomic import write_json_atomic
 from deepsight.metrics.bench2drive import ABILITIES, INFRACTION_KEYS, penalty_factor
 from deepsight.sim.routes import RouteSpec
 
@@ -88,13 +87,6 @@ def build_record(w: World) -> dict[str, Any]:
     }
 
 
-def _atomic_write(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)  # a crash never leaves a half-written file under the final name
-
-
 def result_path(out_dir: str | Path, route: RouteSpec) -> Path:
     return Path(out_dir) / "results" / f"{route_id(route)}.json"
 
@@ -107,7 +99,7 @@ def write_route(out_dir: str | Path, route: RouteSpec, record: dict, metric_info
     """Write `results/<route_id>.json` ({"_checkpoint": {"records": [record]}}) and
     `metric/<save_name>/metric_info.json`; the result file is written last, so its
     presence means the route is finished."""
-    _atomic_write(metric_info_path(out_dir, route), metric_info)
+    write_json_atomic(metric_info_path(out_dir, route), metric_info)
     path = result_path(out_dir, route)
-    _atomic_write(path, {"_checkpoint": {"records": [record]}})
+    write_json_atomic(path, {"_checkpoint": {"records": [record]}})
     return path

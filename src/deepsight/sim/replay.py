@@ -47,7 +47,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from deepsight.sim.agents import to_ego, to_world
+from deepsight.geometry import to_ego, to_world
 from deepsight.sim.bev import BevConfig
 from deepsight.sim.records import metric_info_path, result_path, route_id
 from deepsight.sim.routes import RouteError, RouteSpec, load_routes

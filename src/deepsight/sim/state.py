@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from deepsight.geometry import box_corners
+
 # Actor kinds. Bench2Drive annotation classes are derived from them (see `B2D_CLASS`).
 EGO, CAR, TRUCK, EMERGENCY, WALKER, CONE, BARRIER, TRAFFIC_LIGHT, STOP_SIGN = (
     "ego", "car", "truck", "emergency", "walker", "cone", "barrier", "traffic_light", "stop_sign",
@@ -54,11 +56,7 @@ class Actor:
 
     def corners(self) -> np.ndarray:
         """Footprint corners [4, 2] (front-left, front-right, rear-right, rear-left)."""
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        hl, hw = self.length / 2, self.width / 2
-        local = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw]])
-        rot = np.array([[c, -s], [s, c]])
-        return local @ rot.T + np.array([self.x, self.y])
+        return box_corners(self.x, self.y, self.yaw, self.length, self.width)
 
 
 @dataclass

@@ -40,6 +40,7 @@ import numpy as np
 from highway_env.road.lane import StraightLane
 from highway_env.road.road import LaneIndex
 
+from deepsight.geometry import box_corners, wrap_angle
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.actors import SIZES, ActorInfo, Ego, FastRoad, Prop, Traffic, Walker
 from deepsight.sim.scenarios.roads import (
@@ -475,7 +476,7 @@ class World:
         """The road edge (beyond shoulders and sidewalks) is a wall: the ego is put back
         where it was this step and stops; the monitor records a layout collision."""
         e = self.ego
-        corners = _corners(e.position, e.heading, e.LENGTH, e.WIDTH)
+        corners = box_corners(e.position[0], e.position[1], e.heading, e.LENGTH, e.WIDTH)
         self.edge_contact = not all(self.surface.on_surface(c) for c in corners)
         if self.edge_contact:
             e.position = self._prev_step_pos.copy()
@@ -500,7 +501,7 @@ class World:
         fwd = np.array([math.cos(e.heading), math.sin(e.heading)])
         self.ego_speed = max(0.0, float(np.dot(vel, fwd)))
         acc = (vel - self._prev_vel) / dt
-        yaw_rate = ((e.heading - self._prev_heading + math.pi) % (2 * math.pi) - math.pi) / dt
+        yaw_rate = wrap_angle(e.heading - self._prev_heading) / dt
         self.dynamics = EgoDynamics(
             acceleration=(float(acc[0]), float(acc[1]), 0.0),
             angular_velocity=(0.0, 0.0, math.degrees(yaw_rate)),
@@ -520,7 +521,7 @@ class World:
             "forward_vector": [c, s, 0.0],
             "right_vector": [-s, c, 0.0],
             "location": [float(e.position[0]), float(e.position[1]), 0.0],
-            "rotation": [0.0, 0.0, math.degrees(_wrap(e.heading))],  # [roll, pitch, yaw] degrees
+            "rotation": [0.0, 0.0, math.degrees(wrap_angle(e.heading))],  # [roll, pitch, yaw] degrees
         }
 
     # ------------------------------------------------------------------ outputs
@@ -557,7 +558,7 @@ class World:
             state = "static"
         return Actor(
             id=info.id, kind=info.kind, x=float(obj.position[0]), y=float(obj.position[1]),
-            yaw=_wrap(obj.heading), length=float(obj.LENGTH), width=float(obj.WIDTH), height=info.height,
+            yaw=wrap_angle(obj.heading), length=float(obj.LENGTH), width=float(obj.WIDTH), height=info.height,
             speed=float(obj.speed if speed is None else speed), color=info.tinted, state=state,
             siren=info.siren, affects_ego=info.id in self._ego_rules,
             type_id=info.type_id, lane_id=lane_id(obj.lane_index) if isinstance(obj, Traffic | Ego) else "",
@@ -667,17 +668,6 @@ class World:
         return Observation(frame=self.frame, t=self.t, ego=snap.ego, dynamics=self.dynamics,
                            route=self._route_points(), snapshot=snap, images=images,
                            scene_labels=scene_labels(self, snap))
-
-
-def _wrap(a: float) -> float:
-    """An angle in [-pi, pi) (highway-env lets headings run on past a full turn)."""
-    return float((a + math.pi) % (2 * math.pi) - math.pi)
-
-
-def _corners(p: np.ndarray, yaw: float, length: float, width: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    f, r = np.array([c, s]) * length / 2, np.array([-s, c]) * width / 2
-    return np.array([p + f - r, p + f + r, p - f + r, p - f - r])
 
 
 # ---------------------------------------------------------------------- scene labels

@@ -18,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deepsight.geometry import box_corners
 from deepsight.sim.bev import BEV_CLASSES, MARKING, ROAD, ROUTE, SIDEWALK, VEHICLE
 from deepsight.sim.bev import EGO_CLASS as EGO
 from deepsight.sim.bev import WALKER_CLASS as WALKER
@@ -76,13 +77,6 @@ def vehicle_boxes(world: SyntheticWorld, t: float) -> list[tuple[float, float, f
         yaw = world.path[i, 2]
         out.append((x - lat * np.sin(yaw), y + lat * np.cos(yaw), yaw, length, width, v > 0))
     return out
-
-
-def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    local = np.array([[length / 2, -width / 2], [length / 2, width / 2], [-length / 2, width / 2],
-                      [-length / 2, -width / 2]])
-    return local @ np.array([[c, -s], [s, c]]).T + np.array([x, y])
 
 
 def world_to_pixel(points: np.ndarray, pose: np.ndarray, mpp: float, ego_pixel: tuple[float, float]) -> np.ndarray:

@@ -1,0 +1,40 @@
+"""Planar geometry shared by every layer: ego-frame transforms, angle wrapping, box corners.
+
+Conventions: world x, y in metres, yaw in radians; the ego frame has x forward and y to
+the right of the heading in the world's handedness (positive y is the rotation of x by
++90 degrees), as Bench2Drive's ego-frame waypoints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def to_ego(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """World points [..., 2] into the ego frame at (x, y, yaw)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = np.asarray(points, dtype=np.float64) - np.array([x, y])
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def to_world(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
+    """Ego-frame points [..., 2] at (x, y, yaw) into the world."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    p = np.asarray(points, dtype=np.float64)
+    return np.stack([x + p[..., 0] * c - p[..., 1] * s, y + p[..., 0] * s + p[..., 1] * c], axis=-1)
+
+
+def wrap_angle(a: float) -> float:
+    """An angle in [-pi, pi) (highway-env lets headings run on past a full turn)."""
+    return float((a + math.pi) % (2 * math.pi) - math.pi)
+
+
+def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
+    """Corners [4, 2] of a length x width box centred at (x, y) heading `yaw`: front-left,
+    front-right, rear-right, rear-left (left/right as the ego frame's -y/+y)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hl, hw = length / 2, width / 2
+    local = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw]])
+    return local @ np.array([[c, -s], [s, c]]).T + np.array([x, y])
