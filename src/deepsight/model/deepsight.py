@@ -254,6 +254,7 @@ class DeepSightModel(nn.Module):
             else:
                 self.vlm.gradient_checkpointing_enable(gradient_checkpointing_kwargs=kwargs)
         self._masks: dict[str, Any] = {}
+        self._action_xy: torch.Tensor | None = None  # where each action token points (soft labels)
 
     @classmethod
     def from_config(cls, cfg: DeepSightConfig | Mapping[str, Any], tokenizer: PreTrainedTokenizerBase | None = None,
@@ -380,7 +381,10 @@ class DeepSightModel(nn.Module):
         """Soft labels [N, K] for action-token indices [N] (0-based in the action block):
         exp(-d^2 / 2 sigma^2) over the tokens' metric distance d to the target, normalised;
         pixel_offset tokens only weigh tokens of the same axis."""
-        xy = torch.as_tensor(self.actions.coordinates(), dtype=torch.float32, device=index.device)  # [K, 2]
+        xy = self._action_xy  # built once per device
+        if xy is None or xy.device != index.device:
+            xy = torch.as_tensor(self.actions.coordinates(), dtype=torch.float32, device=index.device)  # [K, 2]
+            self._action_xy = xy
         if self.actions.cfg.scheme == "grid":
             d2 = torch.cdist(xy[index], xy).square()
         else:  # column 0: the axis (0 = x, 1 = y), column 1: the offset in metres
