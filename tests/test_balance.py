@@ -42,6 +42,8 @@ def test_keyframes_weigh_by_what_constant_velocity_misses():
     assert stats.keyframe_weight_share == pytest.approx(w[5:].sum() / w.sum(), abs=1e-4)
     flat, _ = keyframe_weights(speed[:5], wp[:5], gain=1.0)  # nothing to weigh: all 1
     assert flat == pytest.approx([1.0] * 5)
+    with pytest.raises(ValueError, match="data.keyframe_gain"):  # negative weights would be drawn
+        keyframe_weights(speed, wp, gain=-1.0)
 
 
 def test_motions_reads_every_key(tmp_path):

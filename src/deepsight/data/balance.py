@@ -71,6 +71,8 @@ def motions(builder: SampleBuilder, keys: Sequence[SampleKey], progress: bool = 
 def keyframe_weights(speed: np.ndarray, waypoints: np.ndarray, gain: float, cap_m: float = 5.0,
                      dt: float = 0.5) -> tuple[np.ndarray, KeyframeStats]:
     """Per-sample weights [N] (see the module docstring) from speeds [N] and labels [N, T, 2]."""
+    if not gain >= 0:
+        raise ValueError(f"data.keyframe_gain={gain}: must be >= 0 (0 = no keyframe weighting)")
     speed, wp = np.asarray(speed, float), np.asarray(waypoints, float).reshape(len(speed), -1, 2)
     cv = constant_velocity(speed, wp.shape[1], dt)  # [N, T, 2]
     err = np.minimum(np.linalg.norm(wp[:, -1] - cv[:, -1], axis=-1), cap_m)
