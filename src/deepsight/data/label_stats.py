@@ -1,0 +1,107 @@
+"""What the trajectory labels teach: per clip source and scenario type, how often a label
+asks for something a copycat (constant velocity at the current speed) would not do.
+
+    python -m deepsight.data.label_stats [CLIPS] [--labels expert_plan|future] [--csv FILE]
+
+A policy cloned from these labels can only learn a hazard response that the labels show.
+For every sample (every `--stride` frames) it counts, among moving samples (>= 2 m/s):
+`brake` (the 2 s label ends short of 0.8 x constant velocity's endpoint), `hard_brake`
+(short of 0.5 x) and `turn` (the endpoint more than 1 m to a side); among samples at rest:
+`pull_away` (the label ends more than 2 m ahead). The source is read from each clip's
+meta.json: `dagger` (a trained run drove, `driver`), `dart` (noise on the executed
+control) or `clean` (the expert drove). Clips that cannot be read are counted and named.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from deepsight.data.balance import motions
+from deepsight.data.clips import Clip, find_clips
+from deepsight.data.datamodule import scenario_of
+from deepsight.data.samples import LABELS, SampleBuilder, index_samples
+
+MOVING = 2.0  # m/s
+REST = 0.5  # m/s, as data.balance's standstill
+COUNTS = ("samples", "moving", "brake", "hard_brake", "turn", "rest", "pull_away")
+
+
+def clip_source(clip: Clip) -> str:
+    """dagger | dart | clean, from the clip's meta.json."""
+    if clip.meta.get("driver"):
+        return "dagger"
+    return "dart" if (clip.meta.get("noise") or {}).get("enabled") else "clean"
+
+
+def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, int]:
+    """The module docstring's counts from speeds [N] and labels [N, T, 2]."""
+    speed, wp = np.asarray(speed, float), np.asarray(waypoints, float).reshape(len(speed), -1, 2)
+    cv_end = speed * dt * wp.shape[1]
+    end_x, end_y = wp[:, -1, 0], wp[:, -1, 1]
+    moving, rest = speed >= MOVING, speed < REST
+    return {"samples": len(speed), "moving": int(moving.sum()),
+            "brake": int((moving & (end_x < 0.8 * cv_end)).sum()),
+            "hard_brake": int((moving & (end_x < 0.5 * cv_end)).sum()),
+            "turn": int((moving & (np.abs(end_y) > 1.0)).sum()),
+            "rest": int(rest.sum()), "pull_away": int((rest & (end_x > 2.0)).sum())}
+
+
+def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int = 5,
+                progress: bool = True) -> pd.DataFrame:
+    """One row per (source, scenario) with `COUNTS` and the number of clips."""
+    builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
+    keys = index_samples(clips, stride, history=0)
+    speed, wp = motions(builder, keys, progress=progress)
+    groups = np.array([f"{clip_source(clips[k.clip])}\t{scenario_of(clips[k.clip])}" for k in keys])
+    rows = []
+    for g in sorted(set(groups)):
+        source, scenario = g.split("\t")
+        sel = groups == g
+        n_clips = sum(1 for c in clips if clip_source(c) == source and scenario_of(c) == scenario)
+        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel])})
+    return pd.DataFrame(rows, columns=["source", "scenario", "clips", *COUNTS])
+
+
+def summarise(table: pd.DataFrame) -> pd.DataFrame:
+    """Totals per source, with the shares that matter: brake and turn per moving sample,
+    pull-away per sample at rest (in %)."""
+    tot = table.groupby("source")[["clips", *COUNTS]].sum()
+    for k, base in (("brake", "moving"), ("hard_brake", "moving"), ("turn", "moving"), ("pull_away", "rest")):
+        tot[f"{k}_%"] = (100 * tot[k] / tot[base].where(tot[base] > 0)).round(1)
+    return tot
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m deepsight.data.label_stats", description=__doc__.split("\n\n")[0])
+    p.add_argument("clips", nargs="?", default="data/clips/embedded", help="a clips folder (Bench2Drive layout)")
+    p.add_argument("--labels", choices=LABELS, default="expert_plan", help="as data.labels")
+    p.add_argument("--stride", type=int, default=5, help="frames between samples (as data.stride)")
+    p.add_argument("--csv", type=Path, default=None, help="also write the per-scenario table here")
+    a = p.parse_args(argv)
+    scan = find_clips(Path(a.clips))
+    for path, why in scan.rejected:
+        print(f"rejected {path}: {why}")
+    if not scan.clips:
+        print(f"{a.clips}: no readable clip ({len(scan.rejected)} rejected)")
+        return 1
+    table = label_table(scan.clips, a.labels, a.stride)
+    with pd.option_context("display.width", 200, "display.max_rows", 500):
+        print(table.to_string(index=False))
+        print()
+        print(summarise(table).to_string())
+    print(f"{len(scan.clips)} clips read, {len(scan.rejected)} rejected")
+    if a.csv:
+        from deepsight.atomic import write_text_atomic
+
+        write_text_atomic(a.csv, table.to_csv(index=False))
+        print(f"wrote {a.csv}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

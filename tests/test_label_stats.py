@@ -1,0 +1,45 @@
+"""deepsight.data.label_stats: what the trajectory labels ask of a policy."""
+
+import json
+
+import numpy as np
+
+from deepsight.data.clips import find_clips
+from deepsight.data.label_stats import clip_source, label_counts, label_table, main, summarise
+from tests.clip_fixture import write_clip
+
+
+def test_label_counts_classifies_brake_turn_and_pull_away():
+    t = np.arange(1, 5)[:, None] * 0.5
+    cv = np.concatenate([t * 10.0, 0 * t], axis=1)  # 10 m/s straight: endpoint 20 m
+    speed = np.array([10.0, 10.0, 10.0, 10.0, 0.0, 0.0])
+    wp = np.stack([cv, cv * [0.7, 1], cv * [0.4, 1], cv + [0, 1.5],
+                   np.zeros((4, 2)), np.concatenate([t * 2, 0 * t], axis=1) + [1.5, 0]])
+    c = label_counts(speed, wp)
+    assert c == {"samples": 6, "moving": 4, "brake": 2, "hard_brake": 1, "turn": 1, "rest": 2, "pull_away": 1}
+
+
+def test_label_table_groups_by_source_and_scenario(tmp_path):
+    write_clip(tmp_path, "ParkedObstacle_Embedded_Route1_Weather0", frames=60, yaw_rate=0.0)
+    arc = write_clip(tmp_path, "ParkedObstacle_Embedded_Route2_Weather0", frames=60, yaw_rate=0.3)
+    meta = json.loads((arc / "meta.json").read_text())
+    (arc / "meta.json").write_text(json.dumps({**meta, "driver": {"run": "runs/train/x/seed0"}}))
+    clips = find_clips(tmp_path).clips
+    assert [clip_source(c) for c in clips] == ["clean", "dagger"]
+    table = label_table(clips, labels="future", stride=5, progress=False).set_index("source")
+    # 60 frames, 2 s of future needed: frames 0, 5, .. 35 -> 8 samples each, all at 5 m/s
+    assert table.loc["clean", "samples"] == table.loc["dagger", "samples"] == 8
+    assert table.loc["clean", ["brake", "turn"]].tolist() == [0, 0]  # straight at constant speed: the copycat is right
+    assert table.loc["dagger", "turn"] == 8 and table.loc["dagger", "brake"] == 0  # the arc ends 2.9 m to the side
+    tot = summarise(table.reset_index())
+    assert tot.loc["dagger", "turn_%"] == 100.0 and np.isnan(tot.loc["dagger", "pull_away_%"])  # no sample at rest
+
+
+def test_cli_counts_rejected_folders(tmp_path, capsys):
+    write_clip(tmp_path, frames=40, yaw_rate=0.0)
+    (tmp_path / "Broken_Embedded_Route9_Weather0").mkdir()
+    out = tmp_path / "labels.csv"
+    assert main([str(tmp_path), "--labels", "future", "--csv", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "Broken_Embedded_Route9_Weather0: no anno/ folder" in text and "1 clips read, 1 rejected" in text
+    assert out.read_text().splitlines()[0].startswith("source,scenario,clips,samples")
