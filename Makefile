@@ -19,6 +19,7 @@ setup: $(STAMP)
 
 test: setup
 	$(BIN)/ruff check src tests
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
 
 test-slow: setup
@@ -26,6 +27,7 @@ test-slow: setup
 
 lint: setup
 	$(BIN)/ruff check src tests
+	$(BIN)/lint-imports
 
 # The default recipe's data: the expert's clean and DART-noised clips (collected when the
 # clips folder is empty), a round-0 model trained on them, and one DAgger round on other

@@ -18,6 +18,7 @@ png_compression: 1      # bev_semantic PNGs (lossless at any level; 1 is fast)
 # DAgger: a trained run (folder or .ckpt) drives and the expert labels every state it
 # visits with its plan (anno `expert_plan`); null: the expert drives
 driver: null
+driver_agent: deepsight.drive.DeepSightAgent  # the agent class that loads and drives `driver`
 # DAgger's gate (deepsight.sim.dagger.GateConfig): the expert takes over for takeover_s
 # after the driver's infractions and after stall_s at rest where the expert would go
 gate:

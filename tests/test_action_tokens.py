@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from deepsight.data.samples import constant_velocity
+from deepsight.conventions import constant_velocity
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import ActionTokenConfig
 

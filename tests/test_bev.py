@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from deepsight.sim.bev import (
+from deepsight.conventions import (
     BEV_CLASSES,
     EGO_CLASS,
     EMERGENCY_CLASS,
@@ -25,6 +25,8 @@ from deepsight.sim.bev import (
     UNLABELED,
     VEHICLE,
     WALKER_CLASS,
+)
+from deepsight.sim.bev import (
     BevConfig,
     BevRenderer,
     dash_pieces,
@@ -162,7 +164,7 @@ def test_rotating_the_ego_rotates_the_world(bev: BevRenderer):
 
 
 def test_rgb_top_down_colours_follow_classes(bev: BevRenderer):
-    from deepsight.sim.bev import BEV_COLORS
+    from deepsight.conventions import BEV_COLORS
 
     rgb, sem = bev.render(rich_snapshot())
     for cls in (ROAD, SIDEWALK, VEHICLE, EGO_CLASS):

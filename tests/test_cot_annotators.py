@@ -9,10 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from deepsight.conventions import CUES, EXPERT_ACTIONS, LONG_TAIL_CUES
 from deepsight.cot.annotators import (
-    CUES,
-    EXPERT_ACTIONS,
-    LONG_TAIL_CUES,
     MissingSceneLabelsError,
     SceneLabelAnnotator,
     describe_motion,

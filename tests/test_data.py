@@ -8,14 +8,10 @@ import shutil
 import numpy as np
 import pytest
 
+from deepsight.conventions import constant_velocity
 from deepsight.data.clips import ClipError, find_clips, open_clip
 from deepsight.data.datamodule import DeepSightDataModule, select_keys, split_clips
-from deepsight.data.samples import (
-    SampleBuilder,
-    SampleKey,
-    constant_velocity,
-    index_samples,
-)
+from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
 from deepsight.geometry import to_ego
 from tests.clip_fixture import CAMS, arc_pose, write_clip
 

@@ -17,11 +17,11 @@ import yaml
 
 from deepsight.data.clips import find_clips
 from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
+from deepsight.data.vision_cache import VisionFeatureCache
 from deepsight.drive import DeepSightAgent, LiveFrames, LiveVision
 from deepsight.evaluate import evaluate_agent, predictions_path, trace_path
 from deepsight.lit_module import DeepSightLitModule
 from deepsight.model.run import RunError, load_run
-from deepsight.model.vision_cache import VisionFeatureCache
 from deepsight.sim.agents import ExpertAgent, resample
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.sensors import SensorConfig, SensorSuite

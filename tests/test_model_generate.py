@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from deepsight.data.samples import constant_velocity
+from deepsight.conventions import constant_velocity
 from deepsight.model.deepsight import DeepSightModel
 from tests.test_model_common import make_sample, tiny_model
 

@@ -16,9 +16,9 @@ from deepsight.data.clips import open_clip
 from deepsight.targets.base import stable_hash
 from deepsight.targets.cache import CacheError, TensorStore, WorldTargets, clip_fingerprint
 from deepsight.targets.dinov3 import DinoV3EncoderConfig, DinoV3Target
-from deepsight.targets.synthetic import write_clip
 from deepsight.targets.views import TargetViews, ViewConfig, ViewError
 from deepsight.targets.vqvae import VQVAE, VQVAEConfig, VQVAETarget
+from tests.synthetic_clips import write_clip
 
 pytestmark = pytest.mark.usefixtures("single_thread")  # tiny tensors: one thread is faster here
 
@@ -182,7 +182,9 @@ def test_clip_fingerprint_follows_frames_and_files(tmp_path):
 
 
 def test_benchmark_warm_pass_never_encodes(tmp_path):
-    res = run(world_config(["world=vae", "world.frames=1", f"paths.root={tmp_path}"]), samples=20, workdir=tmp_path)
+    write_clip(tmp_path / "clips", frames=30)  # (the benchmark's default collects embedded-world clips)
+    res = run(world_config(["world=vae", "world.frames=1", f"paths.root={tmp_path}"]), samples=20,
+              clips_dir=tmp_path / "clips", workdir=tmp_path)
     assert res.samples == 20 and res.cold.encode_calls > 0 and res.cold.images_encoded == 20
     assert res.warm.encode_calls == 0 and res.ratio > 1
     assert "cold / warm" in str(res)

@@ -166,7 +166,7 @@ def test_world_none_has_no_encoder():
 
 
 def test_require_cached_fails_naming_the_command(tmp_path):
-    from deepsight.targets.synthetic import write_clip
+    from tests.synthetic_clips import write_clip
 
     write_clip(tmp_path / "clips", frames=25)
     world = compose_world(f"paths.root={tmp_path}", f"paths.clips={tmp_path / 'clips'}",

@@ -29,9 +29,9 @@ from deepsight.targets.pretrain import (
     train_dino,
     train_vqvae,
 )
-from deepsight.targets.synthetic import write_clip
 from deepsight.targets.views import ViewConfig
 from deepsight.targets.vqvae import VQPretrainConfig, VQVAEConfig, VQVAETarget
+from tests.synthetic_clips import write_clip
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 TINY_DINO = ["world.encoder.image_size=32", "world.encoder.hidden_size=32", "world.encoder.layers=2",

@@ -11,7 +11,6 @@ import pytest
 
 from deepsight.data.clips import open_clip
 from deepsight.targets.base import ConfigError
-from deepsight.targets.synthetic import write_clip
 from deepsight.targets.views import (
     PALETTE,
     BevGeometry,
@@ -22,6 +21,7 @@ from deepsight.targets.views import (
     colourise,
     warp_bev,
 )
+from tests.synthetic_clips import write_clip
 
 GEOM = BevGeometry(meters_per_pixel=0.5, ego_row=64, ego_col=64, size=(128, 128))
 RED = (255, 0, 0)

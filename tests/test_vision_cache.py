@@ -7,7 +7,7 @@ import torch
 
 from deepsight.data.clips import find_clips
 from deepsight.data.samples import SampleBuilder, index_samples
-from deepsight.model.vision_cache import VisionFeatureCache
+from deepsight.data.vision_cache import VisionFeatureCache
 from tests.conftest import one_thread
 from tests.test_model_common import tiny_model
 

@@ -12,7 +12,7 @@
   hand edit, which a person should see.)
 
 Used by the world-target cache (deepsight.targets.cache) and the frozen vision-tower cache
-(deepsight.model.vision_cache).
+(deepsight.data.vision_cache).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from deepsight.data.samples import constant_velocity
+from deepsight.conventions import constant_velocity
 from deepsight.metrics.open_loop import l2_errors, manoeuvre_masks
 
 

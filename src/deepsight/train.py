@@ -169,7 +169,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     t = time.perf_counter()
     vision, vision_stats = None, None
     if cfg.model.cache_vision:
-        from deepsight.model.vision_cache import VisionFeatureCache
+        from deepsight.data.vision_cache import VisionFeatureCache
 
         vision = VisionFeatureCache(model, cfg.data.cameras, cfg.data.history_camera,
                                     Path(cfg.paths.cache) / "vision", pad_history=pad)

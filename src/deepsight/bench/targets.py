@@ -7,7 +7,8 @@
 A pass = `WorldTargets.prepare(index)` then `get` for every sample, as an epoch's data loading
 does. Cold: an empty cache folder (every target is encoded). Warm: a new `WorldTargets` on the
 same folder (what the next epoch or the next run sees). Prints both times and their ratio.
-Without --clips it writes synthetic clips (deepsight.targets.synthetic) to a temp folder. The
+Without --clips the embedded world collects 60-frame clips of training routes into a temp
+folder (`deepsight.sim.collect`, the expert driving; not timed). The
 encoder has random weights unless --trained (the cost of a pass does not depend on the
 weights; --trained builds the cached pretrained one, pretraining it if needed).
 """
@@ -30,7 +31,6 @@ from deepsight.data.clips import find_clips
 from deepsight.targets import build_target_encoder, world_spec
 from deepsight.targets.cache import WorldTargets
 from deepsight.targets.dinov3 import DinoV3Target
-from deepsight.targets.synthetic import write_clip
 from deepsight.targets.vqvae import VQVAE, VQVAETarget
 
 CONF = Path(__file__).resolve().parents[3] / "conf"
@@ -119,10 +119,12 @@ def run(world_cfg: Any, samples: int, clips_dir: Path | None = None, trained: bo
         spec = world_spec(world_cfg)
         if spec.mode == "none":
             raise SystemExit("world=none has no targets to benchmark")
-        if clips_dir is None:  # synthetic clips, 60 frames each: 40 samples with 2 s of future
+        if clips_dir is None:  # embedded-world clips, 60 frames each: 40 samples with 2 s of future
+            from deepsight.sim.collect import collect_clips
+
             clips_dir = tmp / "clips"
-            for r in range(max(1, -(-samples // 40))):
-                write_clip(clips_dir, route=r, frames=60, seed=r)
+            collect_clips(out=str(clips_dir), routes="train", max_routes=max(1, -(-samples // 40)), max_steps=60,
+                          workers=1)
         clips = find_clips(clips_dir, cameras=(spec.view.camera,)).clips
         horizon = spec.view.offsets[-1]
         index = [(c.path, t) for c in clips for t in range(c.frames - horizon)][:samples]
@@ -139,7 +141,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--world", default="dinov3", choices=["dinov3", "vae"])
     ap.add_argument("--samples", type=int, default=400)
-    ap.add_argument("--clips", type=Path, default=None, help="a folder of clips (default: synthetic)")
+    ap.add_argument("--clips", type=Path, default=None, help="a folder of clips (default: embedded-world clips)")
     ap.add_argument("--view", default=None, choices=["bev", "front"])
     ap.add_argument("--source", default=None, choices=["rgb_top_down", "bev_semantic"])
     ap.add_argument("--frames", type=int, default=None)

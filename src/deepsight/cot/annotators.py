@@ -30,24 +30,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from deepsight.conventions import CONTEXT_CUES, CUES, EXPERT_ACTIONS, LONG_TAIL_CUES
 from deepsight.geometry import wrap_angle
 
 log = logging.getLogger(__name__)
 
-# Cue names of docs/data_format.md. Long-tail cues need knowledge beyond lane following
-# (rules, social convention, intent); they are listed in priority order: when several are
-# present the first one leads the reasoning.
-LONG_TAIL_CUES = (
-    "emergency_vehicle", "walker_crossing", "red_light", "stop_sign", "lead_vehicle_braking",
-    "cut_in", "construction_zone", "blocked_lane", "parked_obstacle",
-)
-CONTEXT_CUES = ("oncoming_traffic", "junction", "merging_traffic", "yellow_light", "green_light")
-CUES = LONG_TAIL_CUES + CONTEXT_CUES
-EXPERT_ACTIONS = (
-    "follow_lane", "accelerate", "decelerate", "stop", "overtake_left", "overtake_right",
-    "return_to_lane", "yield_emergency", "wait_gap", "turn_left", "turn_right",
-    "lane_change_left", "lane_change_right",
-)
 # CARLA RoadOption ids (command_near) in words, for the chat prompt.
 COMMANDS = {
     -1: "no command", 1: "turn left at the next junction", 2: "turn right at the next junction",

@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from tqdm import tqdm
 
-from deepsight.data.samples import SampleBuilder, SampleKey, constant_velocity
+from deepsight.conventions import constant_velocity
+from deepsight.data.samples import SampleBuilder, SampleKey
 
 
 @dataclass

@@ -12,8 +12,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
 
+from deepsight.conventions import STEP, WAYPOINTS
 from deepsight.data.clips import Clip
-from deepsight.data.samples import STEP, WAYPOINTS, SampleBuilder, SampleKey, index_samples
+from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
 
 
 def scenario_of(clip: Clip) -> str:

@@ -14,11 +14,10 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from deepsight.conventions import STEP, WAYPOINTS, history_frames
 from deepsight.data.clips import Clip, ClipError
 from deepsight.geometry import to_ego
 
-STEP = 5  # 0.5 s at 10 Hz: the spacing of waypoints, history frames and world-target frames
-WAYPOINTS = 4  # 2 s horizon
 LABELS = ("future", "expert_plan")
 
 
@@ -53,14 +52,6 @@ class VisionSource(Protocol):
 class SampleKey:
     clip: int  # index into the clip list
     frame: int
-
-
-def history_frames(t: int, n: int = WAYPOINTS, pad: bool = True) -> list[int]:
-    """The frames 0.5, 1.0, .. n*0.5 s before t. With `pad`, those before the clip's start
-    are its first frame (at a route start the ego has stood there): what the closed-loop
-    agent sees in its first 2 s, so samples may start at frame 0."""
-    frames = [t - STEP * k for k in range(1, n + 1)]
-    return [max(0, f) for f in frames] if pad else frames
 
 
 def index_samples(clips: Sequence[FrameSource], stride: int = 1, history: int = WAYPOINTS * STEP,
@@ -183,10 +174,3 @@ class SampleBuilder:
             return wp
         fut = np.array([self.pose(clip, t + STEP * k)[:2] for k in range(1, WAYPOINTS + 1)])
         return to_ego(fut, *pose).astype(np.float32)
-
-
-def constant_velocity(speed: float | np.ndarray, steps: int = WAYPOINTS, dt: float = 0.5) -> np.ndarray:
-    """The constant-velocity baseline: straight ahead at the current speed, [.., steps, 2]."""
-    speed = np.asarray(speed, dtype=np.float64)[..., None]
-    t = dt * np.arange(1, steps + 1)
-    return np.stack([speed * t, np.zeros_like(speed * t)], axis=-1)

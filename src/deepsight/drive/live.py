@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 import torch
 
-from deepsight.data.samples import STEP, WAYPOINTS, history_frames
+from deepsight.conventions import STEP, WAYPOINTS, history_frames
 from deepsight.sim.clip_writer import FOLDERS, ego_fields
 from deepsight.sim.state import Observation
 

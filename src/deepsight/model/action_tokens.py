@@ -16,7 +16,7 @@ Decoding a generated span is strict: exactly the expected action tokens (x/y alt
 for pixel_offset), then the end token. Anything else (wrong count, a text or unknown
 token, a missing end) is a counted failure (`DecodeResult.ok = False`, with the reason),
 and the waypoints fall back to a constant-velocity rollout at the current speed, straight
-ahead along the ego heading (`deepsight.data.samples.constant_velocity`). The fallback
+ahead along the ego heading (`deepsight.conventions.constant_velocity`). The fallback
 is a defined, safe-ish behaviour for closed loop, never a silent default: callers count
 `ok` and report it.
 """
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deepsight.data.samples import constant_velocity
+from deepsight.conventions import constant_velocity
 from deepsight.model.config import ActionTokenConfig
 
 

@@ -25,6 +25,23 @@ import cv2
 import numpy as np
 
 from deepsight.config import from_dict
+from deepsight.conventions import (  # the class table of docs/data_format.md
+    BEV_COLORS,
+    EGO_CLASS,
+    EMERGENCY_CLASS,
+    LIGHT_GREEN,
+    LIGHT_RED,
+    LIGHT_YELLOW,
+    MARKING,
+    OBSTACLE,
+    ROAD,
+    ROUTE,
+    SIDEWALK,
+    STOP,
+    UNLABELED,
+    VEHICLE,
+    WALKER_CLASS,
+)
 from deepsight.sim.state import (
     BARRIER,
     CAR,
@@ -41,44 +58,6 @@ from deepsight.sim.state import (
     Snapshot,
 )
 
-# The class table of docs/data_format.md.
-BEV_CLASSES: dict[int, str] = {
-    0: "unlabeled",
-    1: "road",
-    2: "lane marking",
-    3: "ego route",
-    4: "ego",
-    5: "vehicle",
-    6: "walker",
-    7: "emergency vehicle",
-    8: "static obstacle (cone, barrier)",
-    9: "traffic light red",
-    10: "traffic light yellow",
-    11: "traffic light green",
-    12: "stop line / stop sign",
-    13: "sidewalk / shoulder",
-}
-(UNLABELED, ROAD, MARKING, ROUTE, EGO_CLASS, VEHICLE, WALKER_CLASS, EMERGENCY_CLASS, OBSTACLE,
- LIGHT_RED, LIGHT_YELLOW, LIGHT_GREEN, STOP, SIDEWALK) = range(14)
-
-# rgb_top_down colours per class (RGB). Fixed, not weather-dependent: the BEV is a
-# world-model target and must not change with the look of the sky.
-BEV_COLORS: dict[int, tuple[int, int, int]] = {
-    UNLABELED: (24, 28, 24),
-    ROAD: (105, 105, 108),
-    MARKING: (235, 235, 235),
-    ROUTE: (70, 100, 150),
-    EGO_CLASS: (60, 220, 80),
-    VEHICLE: (40, 110, 235),
-    WALKER_CLASS: (235, 70, 220),
-    EMERGENCY_CLASS: (245, 40, 40),
-    OBSTACLE: (255, 150, 20),
-    LIGHT_RED: (230, 0, 0),
-    LIGHT_YELLOW: (250, 220, 0),
-    LIGHT_GREEN: (0, 230, 90),
-    STOP: (255, 255, 120),
-    SIDEWALK: (160, 156, 146),
-}
 YELLOW_LINE = (235, 200, 40)  # double (centre) lines in rgb_top_down; class 2 like any marking
 ACTOR_CLASS: dict[str, int] = {
     EGO: EGO_CLASS, CAR: VEHICLE, TRUCK: VEHICLE, EMERGENCY: EMERGENCY_CLASS, WALKER: WALKER_CLASS,

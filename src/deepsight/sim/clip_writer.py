@@ -37,7 +37,8 @@ import cv2
 import numpy as np
 
 import deepsight
-from deepsight.sim.bev import BEV_CLASSES, light_state
+from deepsight.conventions import BEV_CLASSES, CUES, EXPERT_ACTIONS
+from deepsight.sim.bev import light_state
 from deepsight.sim.sensors import (
     BEV_SENSORS,
     SensorConfig,
@@ -183,8 +184,6 @@ def camera_record(calibration: dict[str, dict], ego: Actor) -> dict[str, dict]:
 
 
 def _check_labels(labels: dict, expert_action: str, where: str) -> dict:
-    from deepsight.cot.annotators import CUES, EXPERT_ACTIONS  # the documented vocabulary
-
     if expert_action not in EXPERT_ACTIONS:
         raise ClipWriteError(f"{where}: expert action {expert_action!r} is not one of {EXPERT_ACTIONS}")
     out = dict(labels)

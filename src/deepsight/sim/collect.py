@@ -65,6 +65,9 @@ class RouteTask:
     noise: dict | None = None  # deepsight.sim.noise.NoiseConfig (DART-style perturbations)
     driver: str | None = None  # a trained run that drives instead of the expert (DAgger)
     gate: dict | None = None  # deepsight.sim.dagger.GateConfig: when the expert takes over from the driver
+    # the agent class that loads and drives `driver`, instantiated by name so that the
+    # simulator never imports the model stack (conf/collect.yaml `driver_agent`)
+    driver_agent: str = "deepsight.drive.DeepSightAgent"
 
 
 @dataclass
@@ -167,9 +170,9 @@ def collect_route(task: RouteTask) -> RouteResult:
         agent = ExpertAgent()
         driver = None
         if task.driver:  # DAgger: a trained run drives, the expert only labels
-            from deepsight.drive.agent import DeepSightAgent  # the model stack, only when asked
+            from hydra.utils import instantiate
 
-            driver = DeepSightAgent(run=task.driver, threads=1)
+            driver = instantiate({"_target_": task.driver_agent, "run": task.driver, "threads": 1})
             world = World(WorldConfig.from_dict(task.world), sensors=SensorSuite(SensorConfig.from_dict(task.sensors)))
             obs = world.reset(r, render=sorted(driver.sensors))
             driver.reset(r, world.geometry)
@@ -338,7 +341,8 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         else:
             todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),
                                   int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps),
-                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate))
+                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate,
+                                  str(cfg.get("driver_agent") or RouteTask.driver_agent)))
     bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
     if workers == 1 or len(todo) <= 1:
         for task in todo:

@@ -2,7 +2,7 @@
 
 `SensorSuite(cfg).reset(geometry, weather)` once per route, then
 `render(snapshot, which)` per step gives RGB uint8 [H, W, 3] per camera, `rgb_top_down`
-RGB uint8 [S, S, 3] and `bev_semantic` uint8 [S, S] (class ids of `bev.BEV_CLASSES`).
+RGB uint8 [S, S, 3] and `bev_semantic` uint8 [S, S] (class ids of `deepsight.conventions.BEV_CLASSES`).
 
 Frames and matrices, as Bench2Drive stores them:
 - world and ego frames: x forward, y right, z up (CARLA's left-handed frame; state.py).

@@ -37,8 +37,8 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 from transformers import DINOv3ViTModel
 
+from deepsight.conventions import EMERGENCY_CLASS, VEHICLE
 from deepsight.data.clips import Clip, find_clips
-from deepsight.sim.bev import EMERGENCY_CLASS, VEHICLE
 from deepsight.targets.base import IMAGENET_MEAN, IMAGENET_STD, resize_batch, stable_hash
 from deepsight.targets.cache import clip_fingerprint
 from deepsight.targets.config import WorldSpec, world_spec

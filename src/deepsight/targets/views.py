@@ -20,8 +20,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from deepsight.conventions import BEV_CLASSES, BEV_COLORS
 from deepsight.data.clips import Clip, ClipError, open_clip
-from deepsight.sim.bev import BEV_CLASSES, BEV_COLORS
 from deepsight.targets.base import ConfigError
 
 STEP = 5  # frames between target frames: 0.5 s at 10 Hz

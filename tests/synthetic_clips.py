@@ -1,4 +1,4 @@
-"""Small synthetic clips in the Bench2Drive layout, for tests and the cache benchmark.
+"""Small synthetic clips in the Bench2Drive layout, for the target tests.
 
 A road strip follows the ego's path (straight stretches and turns), vehicles drive or park
 along it, walkers stand beside it. Each frame gets an ego-centred BEV render
@@ -18,10 +18,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deepsight.conventions import BEV_CLASSES, MARKING, ROAD, ROUTE, SIDEWALK, VEHICLE
+from deepsight.conventions import EGO_CLASS as EGO
+from deepsight.conventions import WALKER_CLASS as WALKER
 from deepsight.geometry import box_corners
-from deepsight.sim.bev import BEV_CLASSES, MARKING, ROAD, ROUTE, SIDEWALK, VEHICLE
-from deepsight.sim.bev import EGO_CLASS as EGO
-from deepsight.sim.bev import WALKER_CLASS as WALKER
 
 
 @dataclass

@@ -15,16 +15,34 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Protocol
 
 import torch
 from tqdm import tqdm
 
 from deepsight.cache import TensorStore, clip_fingerprint, hash_weights
+from deepsight.conventions import history_frames
 from deepsight.data.clips import Clip
-from deepsight.data.samples import SampleKey, history_frames
-from deepsight.model.deepsight import DeepSightModel
+from deepsight.data.samples import SampleKey
 
 log = logging.getLogger(__name__)
+
+
+class VisionModel(Protocol):
+    """What the cache uses of a model (`deepsight.model.DeepSightModel` is one); typed
+    here so that the data layer never imports the model."""
+
+    cfg: Any  # .model: freeze_vision, history_frames, backbone, image_height, image_width
+    vlm: Any  # .model.visual: the vision tower
+    training: bool
+
+    def make_processor(self) -> Any: ...
+
+    def encode_images(self, pixel_values: torch.Tensor, image_grid_thw: torch.Tensor) -> torch.Tensor: ...
+
+    def eval(self) -> Any: ...
+
+    def train(self, mode: bool = True) -> Any: ...
 
 
 @dataclass
@@ -44,7 +62,7 @@ class VisionFeatureCache:
     `image_embeds` [(V + history) * tokens, hidden] in the processor's image order (cameras
     at t, then the history camera at t-0.5 s, t-1.0 s, ...)."""
 
-    def __init__(self, model: DeepSightModel, cameras: Sequence[str], history_camera: str,
+    def __init__(self, model: VisionModel, cameras: Sequence[str], history_camera: str,
                  cache_dir: Path, batch_images: int = 64, pad_history: bool = False):
         if not model.cfg.model.freeze_vision:
             raise ValueError("a vision-feature cache needs model.freeze_vision=true (a trained tower changes)")
