@@ -36,8 +36,10 @@ lint: setup
 # on the aggregate. Each step skips what is already there.
 DAGGER_ROUTES := routes=train routes.generate.seeds_per_scenario=4 routes.generate.seed_start=300000 \
 	routes.generate.id_start=300000
+# (Round 0 is made once: after the roll-outs join its clips it is no longer the run that
+# config and clips would make, so training it again would be refused.)
 data: setup
-	$(BIN)/python -m deepsight.train +ablation=full name=dagger_round0
+	test -f runs/train/dagger_round0/seed0/results.json || $(BIN)/python -m deepsight.train +ablation=full name=dagger_round0
 	$(BIN)/python -m deepsight.sim.collect $(DAGGER_ROUTES) driver=runs/train/dagger_round0/seed0 workers=2
 
 # The main job on the embedded default: the expert closed-loop on dev10 (scored as

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
+from deepsight.data.clips import ClipError, read_anno
 from deepsight.sim.clip_writer import (
     FOLDERS,
     ClipInfo,
@@ -19,7 +20,6 @@ from deepsight.sim.clip_writer import (
     ClipWriter,
     clip_name,
     is_complete,
-    read_anno,
 )
 from deepsight.sim.sensors import CAMERAS, SENSORS, SensorSuite, project
 from deepsight.sim.state import CAR, Actor, Control, EgoDynamics, Observation, RoutePoints
@@ -230,5 +230,5 @@ def test_bad_input_is_named(tmp_path: Path):
 def test_read_anno_names_a_broken_file(tmp_path: Path):
     bad = tmp_path / "00000.json.gz"
     bad.write_bytes(b"not gzip")
-    with pytest.raises(ClipWriteError, match="00000.json.gz"):
+    with pytest.raises(ClipError, match="00000.json.gz: unreadable annotation"):
         read_anno(bad)

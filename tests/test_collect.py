@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf, open_dict
 
-from deepsight.sim.clip_writer import FOLDERS, is_complete, read_anno
+from deepsight.data.clips import read_anno
+from deepsight.sim.clip_writer import FOLDERS, is_complete
 from deepsight.sim.collect import (
     SUMMARY_FILE,
     _overrides,

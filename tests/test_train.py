@@ -10,6 +10,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
+from deepsight.runinfo import RunConfigError
 from deepsight.train import train
 from tests.conftest import CONF
 
@@ -113,6 +114,14 @@ def test_resume_and_finished_runs(tmp_path, sim_clips):
     first = run(tmp_path, sim_clips, "no_wm_no_cot")
     again = run(tmp_path, sim_clips, "no_wm_no_cot")  # finished: not trained again
     assert again == json.loads(json.dumps(first))
+    started = json.loads((tmp_path / "no_wm_no_cot" / "run.json").read_text())
+    assert started["config_hash"] == first["config_hash"] and started["data_fingerprint"] == first["data_fingerprint"]
+    # another config under the same name is refused before any work, and loses nothing
+    with pytest.raises(RunConfigError, match=r"cannot reuse it: optim\.lr: 0\.0003 -> 0\.001"):
+        run(tmp_path, sim_clips, "no_wm_no_cot", "optim.lr=1e-3")
+    with pytest.raises(RunConfigError, match=r"cannot resume it: optim\.lr"):
+        run(tmp_path, sim_clips, "no_wm_no_cot", "ckpt_path=last", "optim.lr=1e-3")
+    assert json.loads((tmp_path / "no_wm_no_cot" / "results.json").read_text()) == again
     resumed = run(tmp_path, sim_clips, "no_wm_no_cot", "ckpt_path=last", "trainer.max_steps=6")
     assert resumed["start_step"] == 4 and resumed["global_step"] == 6
     assert resumed["resumed_from"].endswith("checkpoints/last.ckpt")

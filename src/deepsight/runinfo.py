@@ -1,13 +1,21 @@
-"""Facts about a run that make its numbers traceable: git commit, Hydra choices, config."""
+"""Facts about a run that make its numbers traceable: git commit, Hydra choices, config,
+and what a run *is*: the resolved config minus what cannot change its result (`run_config`),
+with its short hash (`config_hash`), so that a finished run is reused and a run is resumed
+only under the config that made it.
+"""
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
+
+from deepsight.cache import stable_hash
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -43,6 +51,95 @@ def hydra_facts() -> dict[str, Any]:
     }
 
 
+# Keys that do not change what a run learns: its label, where files go, logging, how many
+# threads or loader workers, and how missing clips would be collected (the clips themselves
+# are fingerprinted separately). Everything else is part of the run's identity.
+NEUTRAL_KEYS = ("name", "overwrite", "ckpt_path", "threads", "paths", "logger", "trainer.enable_progress_bar",
+                "trainer.log_every_n_steps", "data.num_workers", "data.collect", "data.collect_if_missing")
+# Resuming may extend a run (more steps); anything else must match the run it continues.
+RESUME_MAY_CHANGE = ("trainer.max_steps",)
+
+
+class RunConfigError(ValueError):
+    """A run folder holds a run of another config; the message names the keys that differ."""
+
+
+def _plain(config: DictConfig | Mapping[str, Any]) -> dict[str, Any]:
+    if isinstance(config, DictConfig):
+        return OmegaConf.to_container(config, resolve=True)  # type: ignore[return-value]
+    return copy.deepcopy(dict(config))
+
+
+def _drop(d: dict[str, Any], dotted: str) -> None:
+    *parents, leaf = dotted.split(".")
+    for k in parents:
+        d = d.get(k) if isinstance(d.get(k), dict) else {}
+    d.pop(leaf, None)
+
+
+def run_config(config: DictConfig | Mapping[str, Any], ignore: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The resolved config without `NEUTRAL_KEYS` (and `ignore`), path values written
+    relative to the `paths` group (`${paths.cache}/targets`), so moving the data or the runs
+    elsewhere does not change what the run is."""
+    d = _plain(config)
+    paths = {k: str(v) for k, v in (d.get("paths") or {}).items() if isinstance(v, str) and v}
+    for key in (*NEUTRAL_KEYS, *ignore):
+        _drop(d, key)
+
+    def rel(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: rel(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [rel(v) for v in x]
+        if isinstance(x, str):
+            for k, root in sorted(paths.items(), key=lambda kv: -len(kv[1])):  # the longest root first
+                if x == root or x.startswith(root.rstrip("/") + "/"):
+                    return "${paths." + k + "}" + x[len(root.rstrip("/")):]
+        return x
+
+    return rel(d)
+
+
+def config_hash(config: DictConfig | Mapping[str, Any], data: str | None = None) -> str:
+    """12 hex digits naming what the run is: `run_config` and the clips' fingerprint."""
+    return stable_hash({"config": run_config(config), "data": data}, 12)
+
+
+def config_diff(old: DictConfig | Mapping[str, Any], new: DictConfig | Mapping[str, Any],
+                ignore: tuple[str, ...] = ()) -> list[str]:
+    """`key: old -> new` for every leaf where the two `run_config`s differ (sorted)."""
+    def flat(x: Any, prefix: str = "") -> dict[str, Any]:
+        if isinstance(x, dict) and x:
+            out: dict[str, Any] = {}
+            for k, v in x.items():
+                out.update(flat(v, f"{prefix}{k}."))
+            return out
+        return {prefix[:-1]: x}
+
+    a, b = flat(run_config(old, ignore)), flat(run_config(new, ignore))
+    missing = "(absent)"
+    return [f"{k}: {a.get(k, missing)!r} -> {b.get(k, missing)!r}" for k in sorted(set(a) | set(b))
+            if a.get(k, missing) != b.get(k, missing)]
+
+
+def check_same_run(recorded: Mapping[str, Any], cfg: DictConfig, data: str | None, where: Path,
+                   resume: bool = False) -> None:
+    """Raise `RunConfigError` unless `recorded` (a results.json or run.json body: `config`,
+    `data_fingerprint`) is the run `cfg` and the clips fingerprinted `data` would make.
+    `resume`: the keys of `RESUME_MAY_CHANGE` may differ. A record from before data
+    fingerprints is compared on its config alone."""
+    ignore = RESUME_MAY_CHANGE if resume else ()
+    diff = config_diff(recorded.get("config") or {}, cfg, ignore)
+    old_data = recorded.get("data_fingerprint")
+    if old_data is not None and data is not None and old_data != data:
+        diff.append(f"clips: fingerprint {old_data} -> {data} (clips were added, removed or changed)")
+    if diff:
+        shown = "; ".join(diff[:8]) + (f"; and {len(diff) - 8} more" if len(diff) > 8 else "")
+        what = "resume" if resume else "reuse"
+        raise RunConfigError(f"{where} holds a run of another config, so it cannot {what} it: {shown}. "
+                             "Train it as a new run with another name=..., or overwrite=true to replace this one.")
+
+
 def run_record(cfg: DictConfig, metrics: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     """The results.json body every run writes."""
     return {
@@ -52,6 +149,7 @@ def run_record(cfg: DictConfig, metrics: dict[str, Any], extra: dict[str, Any]) 
         "git": git_state(),
         "hydra": hydra_facts(),
         "config": OmegaConf.to_container(cfg, resolve=True),
+        "config_hash": config_hash(cfg, extra.get("data_fingerprint")),
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         **extra,
     }

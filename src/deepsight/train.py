@@ -24,14 +24,14 @@ from lightning.pytorch.loggers import CSVLogger, WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
-from deepsight.data.clips import Clip, find_clips
+from deepsight.data.clips import Clip, clips_fingerprint, find_clips
 from deepsight.data.datamodule import DeepSightDataModule, select_keys
 from deepsight.data.samples import SampleBuilder
 from deepsight.lit_module import DeepSightLitModule, OptimConfig
 from deepsight.model.config import DeepSightConfig, WorldSpec
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import config_record, tokenizer_record
-from deepsight.runinfo import run_record
+from deepsight.runinfo import check_same_run, config_hash, run_record
 
 log = logging.getLogger("deepsight.train")
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
@@ -57,6 +57,13 @@ def load_clips(cfg: DictConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
     if not scan.clips:
         raise FileNotFoundError(f"{root}: no usable clips ({len(rejected)} rejected)")
     return scan.clips, rejected
+
+
+def existing_clips_fingerprint(cfg: DictConfig) -> str | None:
+    """The fingerprint of the clips `cfg.data.clips` holds now (None: no clips yet)."""
+    root = Path(cfg.data.clips)
+    clips = find_clips(root).clips if root.is_dir() else []
+    return clips_fingerprint(clips) if clips else None
 
 
 def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
@@ -120,12 +127,22 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
 
         run_dir = Path(HydraConfig.get().runtime.output_dir)
     run_dir = Path(run_dir)
-    results_path = run_dir / "results.json"
-    if results_path.is_file() and not cfg.overwrite and cfg.ckpt_path is None:
-        log.info("%s exists: this run finished before (overwrite=true trains again)", results_path)
-        record = json.loads(results_path.read_text())
-        print(summary(record, results_path))
-        return record
+    results_path, started_path = run_dir / "results.json", run_dir / "run.json"
+    if not cfg.overwrite:  # reuse or resume only the run this config makes (runinfo.check_same_run)
+        if results_path.is_file() and cfg.ckpt_path is None:
+            record = json.loads(results_path.read_text())
+            check_same_run(record, cfg, existing_clips_fingerprint(cfg), run_dir)
+            log.info("%s exists: this run finished before (overwrite=true trains again)", results_path)
+            print(summary(record, results_path))
+            return record
+        if cfg.ckpt_path == "last" and (run_dir / "checkpoints" / "last.ckpt").is_file():
+            started = started_path if started_path.is_file() else results_path
+            if started.is_file():
+                check_same_run(json.loads(started.read_text()), cfg, existing_clips_fingerprint(cfg), run_dir,
+                               resume=True)
+            else:
+                log.warning("%s: no run.json to check the resumed config against (a run from before run records)",
+                            run_dir)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
     L.seed_everything(cfg.seed, workers=True)
@@ -133,6 +150,10 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     t0 = time.perf_counter()
 
     clips, rejected = load_clips(cfg)
+    data_fp = clips_fingerprint(clips)
+    write_json_atomic(started_path, {"config": OmegaConf.to_container(cfg, resolve=True), "data_fingerprint": data_fp,
+                                     "config_hash": config_hash(cfg, data_fp),
+                                     "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     pad = bool(cfg.data.pad_history)
     frames = [(clips[k.clip], k.frame) for k in select_keys(clips, cfg.data.stride, pad_history=pad)[0]]
     timing["clips_s"] = time.perf_counter() - t0
@@ -250,6 +271,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
 
     record = run_record(cfg, metrics, {
         "status": "finished",
+        "data_fingerprint": data_fp,
         "global_step": trainer.global_step,
         "resumed_from": resume,
         "start_step": lit.start_step,

@@ -17,6 +17,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from deepsight.cache import clip_fingerprint, stable_hash
+
 CAMERAS = ("front", "front_left", "front_right", "back", "back_left", "back_right")
 
 
@@ -24,13 +26,16 @@ class ClipError(ValueError):
     """A clip that cannot be read; the message names the clip and the file."""
 
 
-@lru_cache(maxsize=4096)
-def _read_anno(path: str) -> dict[str, Any]:
+def read_anno(path: str | Path) -> dict[str, Any]:
+    """One `anno/%05d.json.gz` record (the one annotation reader: clips, tests, tools)."""
     try:
-        with gzip.open(path, "rt") as f:
+        with gzip.open(path, "rt", encoding="utf-8") as f:
             return json.load(f)
     except (OSError, ValueError, EOFError) as e:
         raise ClipError(f"{path}: unreadable annotation ({e})") from e
+
+
+_cached_anno = lru_cache(maxsize=4096)(read_anno)  # a clip's frames are read many times per epoch
 
 
 @dataclass
@@ -47,7 +52,7 @@ class Clip:
 
     def anno(self, frame: int) -> dict[str, Any]:
         self._check(frame)
-        return _read_anno(str(self.path / "anno" / f"{frame:05d}.json.gz"))
+        return _cached_anno(str(self.path / "anno" / f"{frame:05d}.json.gz"))
 
     def image_path(self, camera: str, frame: int) -> Path:
         """`camera` is a folder name under camera/: rgb_front, rgb_top_down, bev_semantic, ..."""
@@ -119,3 +124,10 @@ def find_clips(root: Path, cameras: tuple[str, ...] = ()) -> ClipScan:
         except ClipError as e:
             rejected.append((d, str(e)))
     return ClipScan(clips, rejected)
+
+
+def clips_fingerprint(clips: list[Clip]) -> str:
+    """12 hex digits of a clip set: each clip's name and annotation files (not their
+    modification times: copied data keeps it). A run records it; more or other clips
+    make another run."""
+    return stable_hash(sorted((c.name, clip_fingerprint(c.path, ("anno",), mtimes=False)) for c in clips), 12)

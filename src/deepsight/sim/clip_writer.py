@@ -108,15 +108,6 @@ def is_complete(clip_dir: str | Path) -> bool:
     return len(list((d / "anno").glob("*.json.gz"))) == frames
 
 
-def read_anno(path: str | Path) -> dict[str, Any]:
-    """One `anno/%05d.json.gz` record."""
-    try:
-        with gzip.open(path, "rt", encoding="utf-8") as f:
-            return json.load(f)
-    except (OSError, ValueError, EOFError) as e:
-        raise ClipWriteError(f"{path}: unreadable annotation ({e})") from e
-
-
 # ---------------------------------------------------------------- annotation records
 
 
