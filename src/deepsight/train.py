@@ -32,6 +32,7 @@ from deepsight.model.config import DeepSightConfig, WorldSpec
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import config_record, tokenizer_record
 from deepsight.runinfo import check_same_run, config_hash, run_record
+from deepsight.schemas import TrainConfig  # noqa: F401  (registers the structured config the CLI composes)
 
 log = logging.getLogger("deepsight.train")
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
