@@ -43,12 +43,3 @@ def test_check_same_run_names_the_keys_and_allows_longer_resumes(tmp_path):
     with pytest.raises(RunConfigError, match="clips: fingerprint f1 -> f2"):
         check_same_run(record, cfg, "f2", tmp_path)
     check_same_run({"config": record["config"]}, cfg, "f2", tmp_path)  # a record from before fingerprints
-
-
-@pytest.mark.parametrize("override,key", [("optim.lr=fast", "optim.lr"), ("seed=abc", "seed"),
-                                          ("optim.lrr=1e-3", "optim.lrr"), ("loss.traj_sigma=wide", "loss.traj_sigma")])
-def test_bad_root_overrides_fail_at_compose_time_naming_the_key(override, key):
-    from hydra.errors import ConfigCompositionException
-
-    with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
-        compose_train([override])

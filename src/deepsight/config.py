@@ -60,3 +60,20 @@ def _nested_dataclass(t: Any) -> type | None:
         if dataclasses.is_dataclass(c):
             return c
     return None
+
+
+def schema_node(cls: type) -> DictConfig:
+    """The structured config of dataclass `cls` for Hydra's ConfigStore: typed keys and
+    defaults from the dataclass (so a YAML file holds only overrides, and a wrong type or
+    an unknown key fails at compose time), writable although the dataclass may be frozen
+    (frozen records are read-only in OmegaConf, and YAML must merge into them)."""
+    node = OmegaConf.structured(cls)
+
+    def thaw(c: DictConfig) -> None:
+        OmegaConf.set_readonly(c, False)
+        for _, v in c.items_ex(resolve=False):
+            if isinstance(v, DictConfig):
+                thaw(v)
+
+    thaw(node)
+    return node

@@ -1,0 +1,36 @@
+"""Structured configs: the dataclasses that consume a group are its schema, so YAML holds
+only overrides and a bad override fails at compose time, naming the key."""
+
+from __future__ import annotations
+
+import pytest
+from hydra.errors import ConfigCompositionException
+
+from deepsight.lit_module import OptimConfig
+from deepsight.model.config import ActionTokenConfig
+from deepsight.targets.dinov3 import DinoPretrainConfig, DinoV3EncoderConfig
+from deepsight.targets.vqvae import VQVAEConfig
+from tests.test_train import compose_train
+
+
+@pytest.mark.parametrize("override,key", [
+    ("optim.lr=fast", "optim.lr"), ("seed=abc", "seed"), ("optim.lrr=1e-3", "optim.lrr"),
+    ("loss.traj_sigma=wide", "loss.traj_sigma"), ("world.frames=abc", "world.frames"),
+    ("world.encoder.layers=deep", "world.encoder.layers"), ("world.encoder.pretrain.stepz=3", "world.encoder.pretrain.stepz"),
+])
+def test_bad_overrides_fail_at_compose_time_naming_the_key(override, key):
+    with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
+        compose_train([override])
+
+
+def test_defaults_come_from_the_records_that_consume_them():
+    cfg = compose_train([])
+    assert cfg.optim.lr == OptimConfig.lr and list(cfg.optim.betas) == list(OptimConfig.betas)
+    assert cfg.actions.cell == ActionTokenConfig.cell and cfg.actions.waypoints == ActionTokenConfig.waypoints
+    enc = DinoV3EncoderConfig()
+    assert cfg.world.encoder.hidden_size == enc.hidden_size and cfg.world.frames == 5
+    assert cfg.world.encoder.pretrain.steps == DinoPretrainConfig.steps
+    assert cfg.world.encoder.pretrain.clips == cfg.paths.clips  # the one value the YAML sets
+    vae = compose_train(["world=vae"]).world
+    assert vae.mode == "codes" and vae.encoder.codebook_size == VQVAEConfig().codebook_size
+    assert set(compose_train(["world=none"]).world) == {"name", "mode"}
