@@ -165,7 +165,7 @@ def test_evaluate_cli_drives_a_run_and_writes_videos(trained, tmp_path):
 
 
 def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_path):
-    from deepsight.sim.clip_writer import read_anno
+    from deepsight.data.clips import read_anno
     from deepsight.sim.collect import collect
 
     summary = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
