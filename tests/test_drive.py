@@ -177,6 +177,12 @@ def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_
     gate = meta["driver"]["gate"]  # who drove each frame is on record
     assert gate["expert_steps"] + gate["learner_steps"] == 15 and gate["enabled"]
     assert len(read_anno(clip / "anno" / "00007.json.gz")["expert_plan"]) == 4
+    assert meta["driver"]["agent"] == "deepsight.drive.DeepSightAgent"
+    # collecting again through another agent class never counts that clip as done
+    again = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
+                     f"driver={trained}", "driver_agent=deepsight.drive.probe.TokenisedExpert"])
+    assert again.written == 0 and len(again.failed) == 1
+    assert "driver_agent" in str(again.failed[0]) and json.loads((clip / "meta.json").read_text()) == meta
 
 
 def test_dart_noise_perturbs_the_executed_control_only():

@@ -51,6 +51,9 @@ CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 SUMMARY_FILE = "collect_summary.json"
 
 
+DEFAULT_DRIVER_AGENT = "deepsight.drive.DeepSightAgent"  # what drove DAgger clips whose meta.json names none
+
+
 @dataclass
 class RouteTask:
     """Everything a worker needs for one route (plain data: it crosses processes)."""
@@ -67,7 +70,7 @@ class RouteTask:
     gate: dict | None = None  # deepsight.sim.dagger.GateConfig: when the expert takes over from the driver
     # the agent class that loads and drives `driver`, instantiated by name so that the
     # simulator never imports the model stack (conf/collect.yaml `driver_agent`)
-    driver_agent: str = "deepsight.drive.DeepSightAgent"
+    driver_agent: str = DEFAULT_DRIVER_AGENT
 
 
 @dataclass
@@ -117,14 +120,17 @@ def frame_ranges(frames: Sequence[int]) -> list[list[int]]:
     return out
 
 
-def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None) -> dict[str, Any]:
-    """What makes a clip's frames: who drives (a run or the expert), the DART noise (when
-    on) and the DAgger gate (with a driver); JSON-normalised, to compare with a clip's."""
+def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None,
+                    driver_agent: str = DEFAULT_DRIVER_AGENT) -> dict[str, Any]:
+    """What makes a clip's frames: who drives (a run, through which agent class, or the
+    expert), the DART noise (when on) and the DAgger gate (with a driver); JSON-normalised,
+    to compare with a clip's."""
     from deepsight.sim.dagger import GateConfig
     from deepsight.sim.noise import NoiseConfig
 
     n = asdict(NoiseConfig.from_dict(noise))
-    out = {"driver": str(driver) if driver else None, "noise": n if n["enabled"] else None,
+    out = {"driver": str(driver) if driver else None, "driver_agent": driver_agent if driver else None,
+           "noise": n if n["enabled"] else None,
            "gate": asdict(GateConfig.from_dict(gate)) if driver else None}
     return json.loads(json.dumps(out))
 
@@ -136,7 +142,7 @@ def clip_provenance(meta: Mapping[str, Any]) -> dict[str, Any]:
 
     drv, noise = meta.get("driver") or {}, meta.get("noise")
     gate = drv.get("gate")
-    out = {"driver": drv.get("run"),
+    out = {"driver": drv.get("run"), "driver_agent": drv.get("agent", DEFAULT_DRIVER_AGENT) if drv else None,
            "noise": {f.name: noise[f.name] for f in fields(NoiseConfig) if f.name in noise} if noise else None,
            "gate": {f.name: gate[f.name] for f in fields(GateConfig) if f.name in gate} if gate else None}
     return json.loads(json.dumps(out))
@@ -209,7 +215,7 @@ def collect_route(task: RouteTask) -> RouteResult:
                 obs = nxt
             extra: dict[str, Any] = {"truncated": not world.done}
             if driver is not None:
-                extra["driver"] = {"run": task.driver, "replans": len(driver.log),
+                extra["driver"] = {"run": task.driver, "agent": task.driver_agent, "replans": len(driver.log),
                                    "decode_failures": sum(driver.failures.values()),
                                    "gate": {**asdict(gate.cfg), **gate.stats.to_dict(),
                                             "expert_frames": frame_ranges(expert_frames)}}
@@ -322,6 +328,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
 
     gate = OmegaConf.to_container(cfg.gate, resolve=True) if cfg.get("gate") is not None else None
     GateConfig.from_dict(gate)  # and on a bad gate
+    driver_agent = str(cfg.get("driver_agent") or DEFAULT_DRIVER_AGENT)
     t0 = time.perf_counter()
     results: list[RouteResult] = []
     todo: list[RouteTask] = []
@@ -329,7 +336,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         name = clip_name(r.scenario, r.id, r.weather, r.town)
         if is_complete(out / name):
             meta = json.loads((out / name / "meta.json").read_text())
-            made, want = clip_provenance(meta), task_provenance(cfg.get("driver"), noise, gate)
+            made, want = clip_provenance(meta), task_provenance(cfg.get("driver"), noise, gate, driver_agent)
             if made != want:  # never count a clip someone else drove as done; it is kept as it is
                 diff = sorted(k for k in want if made[k] != want[k])
                 results.append(RouteResult(
@@ -341,8 +348,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         else:
             todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),
                                   int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps),
-                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate,
-                                  str(cfg.get("driver_agent") or RouteTask.driver_agent)))
+                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate, driver_agent))
     bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
     if workers == 1 or len(todo) <= 1:
         for task in todo:
