@@ -58,6 +58,8 @@ def make_sample(i: int, cfg: DeepSightConfig, rng: np.random.Generator | None = 
          "waypoints": np.stack([np.linspace(2, 12, 4) + rng.uniform(-1, 1), rng.uniform(-3, 3, 4)], 1)
          .astype(np.float32),
          "past_waypoints": -np.stack([np.linspace(2, 8, 4), np.zeros(4)], 1).astype(np.float32)}
+    far = np.random.default_rng(1000 + i)  # its own stream: the keys above keep their values
+    s["far_point"], s["command_far"] = far.uniform(-20, 50, 2).astype(np.float32), int(far.choice([1, 2, 3, 4]))
     s["cot"] = ("Hard. Red light ahead, so stop." if i % 2 else None) if cot is True else cot
     w = cfg.world
     if w.mode == "features":

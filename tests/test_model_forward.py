@@ -10,7 +10,7 @@ import torch
 
 from deepsight.model.config import ConfigError, LossWeights
 from deepsight.model.deepsight import DeepSightModel, qwen2_5_vl_3b_config
-from deepsight.model.text import COMMANDS, EGO_DIM, ego_vector
+from deepsight.model.text import COMMANDS, EGO_DIM, ego_dim, ego_text, ego_vector
 from deepsight.model.tokenizer import TokenIds, build_tokenizer
 from tests.test_model_common import CAMS, HIST, make_sample, tiny_cfg, tiny_model
 
@@ -109,6 +109,24 @@ def test_ego_state_token_carries_the_numbers(tmp_path):
     b_off = batch_of(off)
     assert b_off.ego is None and not (b_off.input_ids == off.ids.ego_state).any() and not hasattr(off, "ego_mlp")
     assert b_off.input_ids.shape[1] == b.input_ids.shape[1] - 1
+
+
+def test_far_route_point_enters_the_text_and_the_vector(tmp_path):
+    near = tiny_model(tmp_path, world="none").eval()
+    far = tiny_model(tmp_path, world="none", ego_far_route=True).eval()
+    s = make_sample(1, far.cfg)
+    b_near, b_far = near.make_processor()([s]), far.make_processor()([s])
+    assert b_far.ego.shape == (1, ego_dim(True)) and ego_dim(True) == EGO_DIM + 2 + len(COMMANDS)
+    assert torch.equal(b_far.ego[0, :EGO_DIM], b_near.ego[0])
+    assert b_far.ego[0, EGO_DIM:EGO_DIM + 2].tolist() == pytest.approx((s["far_point"] / 50.0).tolist())
+    assert b_far.ego[0, EGO_DIM + 2 + sorted(COMMANDS).index(s["command_far"])] == 1
+    text = ego_text(5.0, [0, 0], [10.0, 0.0], 4, far=([48.0, -9.5], 2))
+    assert text.endswith("command follow lane. far +48.0 -09.5 turn right.")
+    assert b_far.input_ids.shape[1] > b_near.input_ids.shape[1]  # the far text is in the prompt
+    del s["command_far"]
+    with pytest.raises(ValueError, match="command_far"):
+        far.make_processor()([s])
+    near.make_processor()([s])  # without model.ego_far_route the key is not needed
 
 
 def test_ego_vector_scales_and_command():

@@ -123,7 +123,8 @@ class SampleBuilder:
         try:
             acc_world = np.asarray(a["acceleration"], dtype=np.float64)[:2]
             target = np.array([a["x_target"], a["y_target"]], dtype=np.float64)
-            speed, command = float(a["speed"]), int(a["command_near"])
+            far = np.array([a["x_command_far"], a["y_command_far"]], dtype=np.float64)
+            speed, command, command_far = float(a["speed"]), int(a["command_near"]), int(a["command_far"])
         except KeyError as e:
             raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: missing key {e}") from e
         c, s = np.cos(yaw), np.sin(yaw)
@@ -135,6 +136,8 @@ class SampleBuilder:
                                      dtype=np.float32),
             "target_point": to_ego(target, x, y, yaw).astype(np.float32),
             "command": command,
+            "far_point": to_ego(far, x, y, yaw).astype(np.float32),  # the route ~50 m ahead
+            "command_far": command_far,
             "past_waypoints": to_ego(past, x, y, yaw).astype(np.float32),  # [4, 2]
         }
         if self.with_targets:

@@ -68,6 +68,10 @@ class ModelConfig:
     # reads the numbers in the text (the paper's input); a tiny one trained from scratch for
     # minutes cannot learn digit arithmetic, and without this ignores acceleration and target.
     ego_embedding: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off
+    # Also give the far command point (the route ~50 m ahead, Bench2Drive's x/y_command_far
+    # and command_far) in the ego text and vector: the near target point shows a turn only
+    # once the ego is in it, too late to slow down as the expert does.
+    ego_far_route: bool = False
     prompt: str = "Drive: predict the future world, reason if needed, then plan 4 waypoints."
     # adaptive CoT (Sec. 3.3): off = no CoT span at all
     cot: bool = True

@@ -50,7 +50,7 @@ from deepsight.model.processor import (
     DeepSightProcessor,
     ModelBatch,
 )
-from deepsight.model.text import EGO_DIM
+from deepsight.model.text import ego_dim
 from deepsight.model.tokenizer import TokenIds, build_tokenizer
 
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
@@ -242,7 +242,7 @@ class DeepSightModel(nn.Module):
             self.world_queries = nn.Parameter(q.to(vlm.dtype))  # [F, T, H]
             self.world_head = nn.Linear(hidden, w.dim).to(vlm.dtype)  # Eq. 2's projection to the targets
         if cfg.model.ego_embedding:  # the ego numbers -> the <|ego_state|> token's embedding
-            self.ego_mlp = nn.Sequential(nn.Linear(EGO_DIM, hidden), nn.SiLU(),
+            self.ego_mlp = nn.Sequential(nn.Linear(ego_dim(cfg.model.ego_far_route), hidden), nn.SiLU(),
                                          nn.Linear(hidden, hidden)).to(vlm.dtype)
         if cfg.model.freeze_vision:
             self.vlm.model.visual.requires_grad_(False)

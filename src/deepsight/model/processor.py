@@ -146,9 +146,10 @@ class DeepSightProcessor:
             add([ids.vision_end])
         values = (_scalar(s, "speed", name), _get(s, "acceleration", name, (2,)),
                   _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)))
+        far = (_get(s, "far_point", name, (2,)), int(_scalar(s, "command_far", name))) if m.ego_far_route else None
         try:
             ego = ego_text(*values, m.text_decimals,
-                           _get(s, "past_waypoints", name, (4, 2)) if m.ego_past_waypoints else None)
+                           _get(s, "past_waypoints", name, (4, 2)) if m.ego_past_waypoints else None, far)
         except ValueError as e:
             raise SampleError(f"{name}: {e}") from e
         add(self._encode(ego) + ([ids.ego_state] if m.ego_embedding else []))
@@ -197,7 +198,7 @@ class DeepSightProcessor:
             "truncated": truncated,
             "clipped": clipped,
             "budget": _budget(seq, ids),
-            "ego": ego_vector(*values) if m.ego_embedding else None,
+            "ego": ego_vector(*values, far) if m.ego_embedding else None,
         }
 
     def _num_images(self, s: dict[str, Any], name: str) -> int:

@@ -33,13 +33,18 @@ def _num(x: float, decimals: int, width: int = 2) -> str:
 
 
 def ego_text(speed: float, acceleration: Sequence[float], target_point: Sequence[float], command: int,
-             decimals: int = 1, past_waypoints: np.ndarray | None = None) -> str:
-    """'speed +05.2 m/s, acceleration +00.1 -00.3, target +12.4 -01.0, command follow lane.'
+             decimals: int = 1, past_waypoints: np.ndarray | None = None,
+             far: tuple[Sequence[float], int] | None = None) -> str:
+    """' speed +05.2 m/s, acceleration +00.1 -00.3, target +12.4 -01.0, command follow lane.'
+    `far` (the far command point [2] and its command) adds ' far +48.0 -09.5 turn right.'.
     Values beyond +-99.9 are clamped (targets lie well inside)."""
     ax, ay = (_num(v, decimals) for v in acceleration)
     tx, ty = (_num(v, decimals) for v in target_point)
     s = f" speed {_num(speed, decimals)} m/s, acceleration {ax} {ay}, target {tx} {ty}, " \
         f"command {command_text(command)}."
+    if far is not None:
+        (fx, fy), fc = far
+        s += f" far {_num(fx, decimals)} {_num(fy, decimals)} {command_text(fc)}."
     if past_waypoints is not None:
         pts = "; ".join(f"{_num(x, decimals)} {_num(y, decimals)}" for x, y in np.asarray(past_waypoints))
         s += f" past {pts}."
@@ -47,18 +52,32 @@ def ego_text(speed: float, acceleration: Sequence[float], target_point: Sequence
 
 
 EGO_SCALES = (10.0, 5.0, 5.0, 20.0, 20.0)  # speed m/s, acceleration m/s^2 (x, y), target m (x, y)
+FAR_SCALE = 50.0  # m: the far command point lies about 50 m ahead
 EGO_DIM = len(EGO_SCALES) + len(COMMANDS)
 
 
-def ego_vector(speed: float, acceleration: Sequence[float], target_point: Sequence[float],
-               command: int) -> np.ndarray:
-    """The ego text's numbers for model.ego_embedding: [EGO_DIM] float32, the values over
-    rough scales of their range (speed / 10 m/s, ...) then the command one-hot."""
-    values = np.array([speed, *acceleration, *target_point], dtype=np.float64) / EGO_SCALES
-    onehot = np.zeros(len(COMMANDS))
+def ego_dim(far: bool = False) -> int:
+    """Length of `ego_vector`, with or without the far command point."""
+    return EGO_DIM + (2 + len(COMMANDS) if far else 0)
+
+
+def _onehot(command: int) -> np.ndarray:
     command_text(command)  # validates the id
+    onehot = np.zeros(len(COMMANDS))
     onehot[sorted(COMMANDS).index(command)] = 1.0
-    return np.concatenate([values, onehot]).astype(np.float32)
+    return onehot
+
+
+def ego_vector(speed: float, acceleration: Sequence[float], target_point: Sequence[float],
+               command: int, far: tuple[Sequence[float], int] | None = None) -> np.ndarray:
+    """The ego text's numbers for model.ego_embedding: [ego_dim(far is not None)] float32,
+    the values over rough scales of their range (speed / 10 m/s, ...) then the command
+    one-hot; with `far`, then the far point / 50 m and its command one-hot."""
+    values = np.array([speed, *acceleration, *target_point], dtype=np.float64) / EGO_SCALES
+    parts = [values, _onehot(command)]
+    if far is not None:
+        parts += [np.asarray(far[0], dtype=np.float64) / FAR_SCALE, _onehot(int(far[1]))]
+    return np.concatenate(parts).astype(np.float32)
 
 
 # words the tiny tokenizer should see as whole tokens: scene cues and expert actions of
@@ -74,14 +93,17 @@ SCENE_WORDS = (
 )
 
 
-def tokenizer_corpus(prompt: str, decimals: int, lines: int = 3000, seed: int = 0) -> list[str]:
+def tokenizer_corpus(prompt: str, decimals: int, lines: int = 3000, seed: int = 0, far: bool = False) -> list[str]:
     """A deterministic training corpus for the tiny BPE: the prompt, ego texts over the
-    plausible value ranges, and the scene vocabulary in short sentences."""
+    plausible value ranges (`far`: with the far command point, drawn from a second stream
+    so the corpus without it stays as it was), and the scene vocabulary in short sentences."""
     rng = np.random.default_rng(seed)
+    far_rng = np.random.default_rng(seed + 1)
     out = [prompt, " cameras:", " history:"]
     for _ in range(lines):
+        f = (far_rng.uniform(-80, 80, 2), int(far_rng.choice(list(COMMANDS)))) if far else None
         out.append(ego_text(rng.uniform(0, 35), rng.uniform(-8, 8, 2), rng.uniform(-80, 80, 2),
-                            int(rng.choice(list(COMMANDS))), decimals, rng.uniform(-60, 5, (4, 2))))
+                            int(rng.choice(list(COMMANDS))), decimals, rng.uniform(-60, 5, (4, 2)), f))
     for i in range(lines // 3):
         a, b, c = (SCENE_WORDS[j] for j in rng.integers(0, len(SCENE_WORDS), 3))
         out.append(f"Hard. {a.capitalize()} {b}, so {c}." if i % 2 else f"{a} ahead; {b} then {c}.")

@@ -103,7 +103,7 @@ def build_tokenizer(cfg: DeepSightConfig, extra_texts: Sequence[str] = ()) -> Pr
     m = cfg.model
     if m.backbone == "qwen2_5_vl_3b" and m.pretrained:
         return qwen_tokenizer(m.pretrained, special_tokens(cfg))
-    return tiny_tokenizer(tokenizer_corpus(m.prompt, m.text_decimals) + list(extra_texts),
+    return tiny_tokenizer(tokenizer_corpus(m.prompt, m.text_decimals, far=m.ego_far_route) + list(extra_texts),
                           m.tiny_vocab, special_tokens(cfg), m.tokenizer_cache)
 
 

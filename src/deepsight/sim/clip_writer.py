@@ -217,7 +217,7 @@ def anno_record(obs: Observation, control: Control, expert_action: str, calibrat
         "angular_velocity": [_r(v) for v in dyn.angular_velocity],
         "throttle": _r(control.throttle), "steer": _r(control.steer), "brake": _r(control.brake),
         "reverse": False,
-        "x_command_far": _r(route.far[0]), "y_command_far": _r(route.far[1]), "command_far": int(route.command_far),
+        **{k: ego_keys[k] for k in ("x_command_far", "y_command_far", "command_far")},
         "x_command_near": _r(route.near[0]), "y_command_near": _r(route.near[1]),
         "command_near": ego_keys["command_near"],
         "x_target": ego_keys["x_target"], "y_target": ego_keys["y_target"],
@@ -240,7 +240,7 @@ def anno_record(obs: Observation, control: Control, expert_action: str, calibrat
 
 def ego_fields(obs: Observation) -> dict[str, Any]:
     """The annotation keys a training sample reads (pose, speed, acceleration, target point,
-    command), rounded as clips store them. The closed-loop agent builds its live frames with
+    command, the far command point), rounded as clips store them. The closed-loop agent builds its live frames with
     this same function, so a live sample equals the recorded one (deepsight.data.live)."""
     ego, route = obs.ego, obs.route
     return {
@@ -248,6 +248,7 @@ def ego_fields(obs: Observation) -> dict[str, Any]:
         "acceleration": [_r(v) for v in obs.dynamics.acceleration],
         "x_target": _r(route.target[0]), "y_target": _r(route.target[1]),
         "command_near": int(route.command_near),
+        "x_command_far": _r(route.far[0]), "y_command_far": _r(route.far[1]), "command_far": int(route.command_far),
     }
 
 
