@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP  := $(VENV)/.deepsight-installed
 
-.PHONY: setup test test-slow lint data demo clean
+.PHONY: setup test test-slow lint data demo sweeps reports clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -50,6 +50,21 @@ demo: data
 	$(BIN)/python -m deepsight.evaluate agent=expert routes=dev10 video=none
 	$(BIN)/python -m deepsight.train +ablation=full
 	$(BIN)/python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=dev10
+
+# Paper tables: one Hydra multirun per sweeps/<table>.yaml (rows x seeds; each job trains
+# what is missing and drives it closed loop into the run's results.json), then the tables
+# from every record. `make sweep-world_model ARGS="hydra/launcher=slurm_gpu ..."` passes
+# overrides on; a killed sweep started again does only what is missing.
+TABLES := $(basename $(notdir $(wildcard sweeps/*.yaml)))
+sweep-%: setup
+	$(BIN)/python -m deepsight.sweep -m --config-dir sweeps --config-name $* $(ARGS)
+
+sweeps: $(addprefix sweep-,$(TABLES))
+
+# Every table of reports/ from the records that exist (fast: nothing is trained or driven);
+# a cell without records says why.
+reports: setup
+	$(BIN)/python -m deepsight.reports --sweeps sweeps --runs runs --out reports
 
 clean:
 	rm -rf runs outputs multirun wandb lightning_logs

@@ -337,7 +337,7 @@ def format_agent(a: dict) -> str:
 IDENTITY_FILE = "evaluate.json"
 
 
-def _checkpoint_stamp(agent_cfg: Any) -> dict | None:
+def checkpoint_stamp(agent_cfg: Any) -> dict | None:
     """Size and mtime of a model agent's checkpoint: a retrained run at the same path differs."""
     run = agent_cfg.get("run") if hasattr(agent_cfg, "get") else None
     if not run:
@@ -388,22 +388,21 @@ def _instantiate(plain: dict) -> Agent:
     return agent
 
 
-def main(cfg: Any) -> Bench2DriveMetrics:
-    from hydra.core.hydra_config import HydraConfig
+def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str) -> Bench2DriveMetrics:
+    """Evaluate a composed conf/evaluate.yaml config into `out` (the CLI and the sweep
+    job, `deepsight.sweep`, both come here): refuse a folder driven by anything else,
+    drive the pending routes, score, write the replays `cfg.video` asks for."""
     from omegaconf import OmegaConf
 
     from deepsight.sim.routes import load_routes
 
     routes = load_routes(cfg.routes)
-    out = cfg.out or HydraConfig.get().runtime.output_dir
     world_cfg = WorldConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True), where="conf/sim")
     sensors_cfg = OmegaConf.to_container(cfg.sensors, resolve=True) if cfg.get("sensors") is not None else None
-    agent_name = HydraConfig.get().runtime.choices.get("agent", "agent")
-    routes_name = HydraConfig.get().runtime.choices.get("routes", "routes")
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")
     check_identity(out, {"agent": OmegaConf.to_container(cfg.agent, resolve=True), "agent_name": agent_name,
                          "routes": [route_id(r) for r in routes], "sim": OmegaConf.to_container(cfg.sim, resolve=True),
-                         "max_steps": cfg.max_steps, "checkpoint": _checkpoint_stamp(cfg.agent)})
+                         "max_steps": cfg.max_steps, "checkpoint": checkpoint_stamp(cfg.agent)})
     t0 = time.perf_counter()
     metrics = evaluate_agent(agent_factory_from_config(cfg.agent), routes, out, workers=int(cfg.workers),
                              world_cfg=world_cfg, sensors_cfg=sensors_cfg, max_steps=cfg.max_steps,
@@ -417,6 +416,14 @@ def main(cfg: Any) -> Bench2DriveMetrics:
             print(f"evaluate: video {v.path} ({v.frames} frames"
                   + (f", replay diverged at step {v.diverged_at})" if v.diverged_at is not None else ")"))
     return metrics
+
+
+def main(cfg: Any) -> Bench2DriveMetrics:
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    return run_evaluation(cfg, cfg.out or hc.runtime.output_dir, hc.runtime.choices.get("agent", "agent"),
+                          hc.runtime.choices.get("routes", "routes"))
 
 
 def _entry() -> None:

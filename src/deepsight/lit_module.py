@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from deepsight.conventions import constant_velocity
-from deepsight.metrics.open_loop import l2_errors, manoeuvre_masks
+from deepsight.metrics.open_loop import l2_at, l2_errors, manoeuvre_masks
 
 
 @dataclass
@@ -91,8 +91,9 @@ class DeepSightLitModule(L.LightningModule):
             return
         l2 = np.concatenate(self._val["l2"])  # [N, 4]: error at 0.5, 1.0, 1.5, 2.0 s
         cv = np.concatenate(self._val["l2_cv"])
-        for i, t in enumerate(("0.5s", "1s", "1.5s", "2s")):
-            self.log(f"val/l2_{t}", float(l2[:, i].mean()))
+        for i, t in enumerate(("0.5s", "1s", "1.5s", "2s")):  # both nuScenes conventions (metrics.open_loop)
+            self.log(f"val/l2_{t}", l2_at(l2, i + 1, "uniad"))  # UniAD: the error at t
+            self.log(f"val/l2_stp3_{t}", l2_at(l2, i + 1, "stp3"))  # ST-P3 / VAD: the mean up to t
         self.log("val/l2_avg", float(l2.mean()), prog_bar=True)
         self.log("val/l2_cv_avg", float(cv.mean()))
         self.log("val/l2_ratio_to_cv", float(l2.mean() / max(cv.mean(), 1e-6)))

@@ -1,0 +1,23 @@
+# One job of a paper-table sweep (deepsight.sweep). Not run on its own: each sweeps/<table>.yaml
+# starts with `defaults: [sweep_job, _self_]` and adds the table, its route sets and the grid:
+#   python -m deepsight.sweep -m --config-dir sweeps --config-name world_model
+defaults:
+  - paths: default
+  - _self_
+
+table: null          # the sweep file's table (rows, columns, claims: deepsight.reports)
+row: ???             # a row id of the table (the multirun grid sets it)
+seed: 0
+routes: [dev10]      # route sets every row is driven on (conf/routes/)
+workers: 2           # closed-loop evaluation processes
+train_overrides: []  # added to every row's training, e.g. [trainer.max_steps=200] for a smoke sweep
+eval_overrides: []   # added to every evaluation
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${paths.runs}/sweep/${table.name}/row${row}-seed${seed}
+  sweep:
+    dir: ${paths.runs}/sweep/${table.name}
+    subdir: row${row}-seed${seed}

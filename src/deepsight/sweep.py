@@ -1,0 +1,180 @@
+"""One job of a paper-table sweep: train a row's run if it is missing, evaluate it closed
+loop on the table's route sets, and write the figures into the run's results.json.
+
+    python -m deepsight.sweep -m --config-dir sweeps --config-name world_model   # every row x seed
+    python -m deepsight.sweep --config-dir sweeps --config-name world_model row=2 seed=0
+    make sweep-world_model                                                        # the same as the first
+
+Each `sweeps/<table>.yaml` is a Hydra config: `table:` (rows, columns, claims; read by
+`deepsight.reports`), `routes:` (the route sets every row is driven on) and the multirun
+grid in `hydra.sweeper.params` (row ids x seeds). A job does only what is missing, so a
+killed sweep started again resumes:
+
+- trained rows (`run: NAME`, an ablation of conf/ablation/): the run is
+  `runs/train/NAME/seed<k>`, trained by `deepsight.train.train` (a finished run of the same
+  config is reused, one of another config refused). When another ablation name already
+  holds a finished run of exactly this config (same `config_hash`: e.g. `dino_five` and
+  `full`), the folder becomes a link to it instead of a second training: each distinct
+  config trains once per seed.
+- reference rows (`reference: AGENT`, conf/agent/): deterministic, driven once (the
+  first seed's job) into `runs/reference/AGENT/`.
+
+Closed-loop figures land in `results.json` under `closed_loop.<routes>` (the summary of
+the evaluation's metrics.json, its folder, and the checkpoint it drove); an entry whose
+evaluation is complete and whose checkpoint is unchanged is not driven again. Local
+parallelism: `hydra/launcher=joblib`; SLURM: `hydra/launcher=submitit_slurm` (see
+sweeps/README.md).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+import hydra
+from hydra import compose
+from omegaconf import DictConfig
+
+import deepsight.schemas  # noqa: F401  (registers the training config's schemas)
+from deepsight.atomic import write_json_atomic
+from deepsight.evaluate import checkpoint_stamp, run_evaluation
+from deepsight.runinfo import config_hash
+from deepsight.train import existing_clips_fingerprint, train
+
+log = logging.getLogger(__name__)
+CONF = str(Path(__file__).resolve().parents[2] / "conf")
+SUMMARY_KEYS = ("driving_score", "route_completion", "infraction_score", "success_rate", "efficiency",
+                "comfortness", "abilities", "routes_evaluated", "routes_expected", "missing_routes")
+
+
+class SweepError(ValueError):
+    """A sweep file or job that cannot run; names the file, row or key."""
+
+
+def find_row(cfg: DictConfig) -> DictConfig:
+    rows = cfg.table.rows
+    ids = [str(r.id) for r in rows]
+    if str(cfg.row) not in ids:
+        raise SweepError(f"sweep {cfg.table.name}: row={cfg.row!r} is not a row of the table (rows: {ids})")
+    return rows[ids.index(str(cfg.row))]
+
+
+def closed_loop_summary(eval_dir: Path, agent_cfg: Any) -> dict[str, Any]:
+    """What results.json keeps of an evaluation: the headline figures, the model agent's
+    CoT rate and latency, where the routes are, and which checkpoint drove them."""
+    body = json.loads((eval_dir / "metrics.json").read_text())
+    out = {k: body[k] for k in SUMMARY_KEYS if k in body}
+    if "agent" in body:
+        a = body["agent"]
+        out["agent"] = {k: a[k] for k in ("cot_trigger_rate", "latency_s", "decode_failures", "replans") if k in a}
+    out["dir"] = str(eval_dir)
+    out["checkpoint"] = checkpoint_stamp(agent_cfg)
+    return out
+
+
+def is_current(entry: dict[str, Any] | None, agent_cfg: Any) -> bool:
+    """A stored closed-loop entry that needs no new drive: complete, same checkpoint."""
+    return bool(entry) and entry.get("routes_evaluated") == entry.get("routes_expected") \
+        and entry.get("checkpoint") == checkpoint_stamp(agent_cfg)
+
+
+def evaluate_into(record_path: Path, record: dict[str, Any], eval_cfg: DictConfig, eval_dir: Path,
+                  agent_name: str, routes: str) -> dict[str, Any]:
+    """Drive `routes` (if not current) and store the summary under closed_loop.<routes>."""
+    entry = record.get("closed_loop", {}).get(routes)
+    if is_current(entry, eval_cfg.agent):
+        log.info("%s: closed_loop.%s is complete for this checkpoint: not driven again", record_path, routes)
+        return entry
+    run_evaluation(eval_cfg, eval_dir, agent_name, routes)
+    record = json.loads(record_path.read_text()) if record_path.is_file() else record  # re-read: another job may write
+    record.setdefault("closed_loop", {})[routes] = closed_loop_summary(eval_dir, eval_cfg.agent)
+    write_json_atomic(record_path, record)
+    return record["closed_loop"][routes]
+
+
+def path_overrides(cfg: DictConfig) -> list[str]:
+    """The sweep's own paths (as resolved here), handed to the configs it composes."""
+    return [f"paths.{k}={cfg.paths[k]}" for k in cfg.paths]
+
+
+def eval_config(cfg: DictConfig, agent: str, routes: str, out: Path, extra: list[str]) -> DictConfig:
+    return compose("evaluate", overrides=[f"agent={agent}", f"routes={routes}", f"out={out}", "video=none",
+                                          f"workers={cfg.workers}", *path_overrides(cfg), *extra])
+
+
+def shared_run(runs: Path, seed: int, want: str, name: str) -> Path | None:
+    """A finished run under another name whose config hash is `want`, for this seed."""
+    for f in sorted(runs.glob(f"train/*/seed{seed}/results.json")):
+        if f.parent.parent.name == name or f.parent.is_symlink():
+            continue
+        try:
+            rec = json.loads(f.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise SweepError(f"{f}: unreadable run record ({e}); fix or remove it") from e
+        if rec.get("config_hash") == want and rec.get("status") == "finished":
+            return f.parent
+    return None
+
+
+def run_trained(cfg: DictConfig, row: DictConfig) -> None:
+    runs = Path(cfg.paths.runs)
+    tcfg = compose("train", overrides=[f"+ablation={row.run}", f"seed={cfg.seed}", *path_overrides(cfg),
+                                       *cfg.train_overrides])
+    if tcfg.name != row.run:
+        raise SweepError(f"conf/ablation/{row.run}.yaml sets name={tcfg.name!r}: a row's run must be named as its "
+                         "ablation file (the reports look runs up by that name)")
+    run_dir = runs / "train" / row.run / f"seed{cfg.seed}"
+    if not (run_dir / "results.json").is_file() and not run_dir.is_symlink():
+        twin = shared_run(runs, int(cfg.seed), config_hash(tcfg, existing_clips_fingerprint(tcfg)), row.run)
+        if twin is not None and not run_dir.exists():
+            run_dir.parent.mkdir(parents=True, exist_ok=True)
+            run_dir.symlink_to(Path("..") / twin.parent.name / twin.name)  # relative: runs/ may move
+            print(f"sweep: {run_dir} is the same config as {twin}: linked, not trained again")
+    if not run_dir.is_symlink():
+        train(tcfg, run_dir)
+    real = Path(os.path.relpath(run_dir.resolve()))  # a linked run is driven under its own path
+    record_path = real / "results.json"
+    record = json.loads(record_path.read_text())
+    for routes in cfg.routes:
+        out = real / "closed_loop" / routes
+        ecfg = eval_config(cfg, "deepsight", routes, out, [f"agent.run={real}", *cfg.eval_overrides])
+        entry = evaluate_into(record_path, record, ecfg, out, "deepsight", routes)
+        record = json.loads(record_path.read_text())
+        print(f"sweep: {row.run} seed {cfg.seed} on {routes}: DS {entry['driving_score']:.2f} "
+              f"SR {entry['success_rate']:.1f} -> {record_path}")
+
+
+def run_reference(cfg: DictConfig, row: DictConfig) -> None:
+    seeds = list(cfg.table.seeds)
+    if int(cfg.seed) != int(seeds[0]):
+        print(f"sweep: reference {row.reference} is deterministic: driven by the seed-{seeds[0]} job only")
+        return
+    ref_dir = Path(cfg.paths.runs) / "reference" / row.reference
+    record_path = ref_dir / "results.json"
+    record = json.loads(record_path.read_text()) if record_path.is_file() else \
+        {"name": row.reference, "reference": True}
+    ref_dir.mkdir(parents=True, exist_ok=True)
+    for routes in cfg.routes:
+        ecfg = eval_config(cfg, row.reference, routes, ref_dir / routes, list(cfg.eval_overrides))
+        entry = evaluate_into(record_path, record, ecfg, ref_dir / routes, row.reference, routes)
+        record = json.loads(record_path.read_text())
+        print(f"sweep: reference {row.reference} on {routes}: DS {entry['driving_score']:.2f} -> {record_path}")
+
+
+@hydra.main(config_path=CONF, config_name="sweep_job", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    if cfg.get("table") is None:
+        raise SweepError("no table: run a sweep file, e.g. python -m deepsight.sweep -m --config-dir sweeps "
+                         "--config-name world_model")
+    row = find_row(cfg)
+    if (row.get("run") is None) == (row.get("reference") is None):
+        raise SweepError(f"sweeps/{cfg.table.name}.yaml row {row.id}: give exactly one of run: or reference:")
+    print(f"sweep {cfg.table.name}: row {row.id} seed {cfg.seed} routes {list(cfg.routes)}")
+    (run_reference if row.get("reference") else run_trained)(cfg, row)
+
+
+if __name__ == "__main__":
+    main()

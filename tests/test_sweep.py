@@ -1,0 +1,112 @@
+"""Table sweeps (deepsight.sweep): a multirun over rows x seeds trains what is missing,
+links rows of the same config to one run, drives each run closed loop into its
+results.json, drives reference agents once, and does nothing more when run again."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from tests.conftest import ROOT
+from tests.test_train import ENCODERS, TINY
+
+
+def smoke_sweep(tmp_path: Path) -> Path:
+    spec = {
+        "defaults": ["sweep_job", "_self_"],
+        "routes": ["dev10"],
+        "workers": 1,
+        "train_overrides": [*TINY, *ENCODERS["none"], "logger=csv", "trainer.max_steps=2"],
+        "eval_overrides": ["max_steps=12"],
+        "table": {
+            "name": "smoke", "paper_label": "tab:smoke", "caption": "A smoke sweep.", "seeds": [0],
+            "describe": [{"key": "method", "label": "Method"}],
+            "columns": [{"key": "DS", "label": "DS", "source": "closed_loop.dev10.driving_score", "digits": 2,
+                         "higher_better": True}],
+            "rows": [{"id": "cs", "method": "Constant speed", "reference": "constant_speed", "paper": {}},
+                     {"id": "a", "method": "Baseline", "run": "baseline", "paper": {"DS": 58.16}},
+                     {"id": "b", "method": "No WM, no CoT", "run": "no_wm_no_cot", "paper": {}}],
+            "claims": [{"text": "a beats the constant speed", "column": "DS", "better": "a", "worse": "cs"}],
+            "notes": "smoke",
+        },
+        "hydra": {"sweeper": {"params": {"row": "cs,a,b", "seed": "0"}}},
+    }
+    d = tmp_path / "sweeps"
+    d.mkdir()
+    (d / "smoke.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    return d
+
+
+def run_sweep(sweeps: Path, tmp_path: Path, clips: Path) -> str:
+    args = [sys.executable, "-m", "deepsight.sweep", "-m", "--config-dir", str(sweeps), "--config-name", "smoke",
+            f"paths.clips={clips}", f"paths.cache={tmp_path / 'cache'}", f"paths.runs={tmp_path / 'runs'}"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return done.stdout
+
+
+def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
+    """The end-to-end path as a user runs it: clips -> sweep (train, drive) -> reports (~1 min)."""
+    sweeps = smoke_sweep(tmp_path)
+    out = run_sweep(sweeps, tmp_path, sim_clips)
+    runs = tmp_path / "runs"
+    base = runs / "train" / "baseline" / "seed0"
+    twin = runs / "train" / "no_wm_no_cot" / "seed0"
+    assert twin.is_symlink() and twin.resolve() == base.resolve(), out  # same config: trained once
+    assert "linked, not trained again" in out
+    rec = json.loads((base / "results.json").read_text())
+    cl = rec["closed_loop"]["dev10"]
+    assert cl["routes_evaluated"] == cl["routes_expected"] == 10
+    assert 0.0 <= cl["driving_score"] <= 100.0 and cl["checkpoint"]["size"] > 0
+    assert "cot_trigger_rate" in cl["agent"] and Path(cl["dir"]).resolve() == (base / "closed_loop" / "dev10").resolve()
+    metrics = json.loads((base / "closed_loop" / "dev10" / "metrics.json").read_text())
+    assert cl["driving_score"] == metrics["driving_score"]
+    ref = json.loads((runs / "reference" / "constant_speed" / "results.json").read_text())
+    assert ref["reference"] is True and ref["closed_loop"]["dev10"]["routes_evaluated"] == 10
+
+    from deepsight.reports.__main__ import main as reports_main
+
+    assert reports_main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(tmp_path / "reports")]) == 0
+    md = (tmp_path / "reports" / "smoke.md").read_text()
+    ds_ref = ref["closed_loop"]["dev10"]["driving_score"]
+    rows = {line.split("|")[1].strip(): line for line in md.split("## Paper")[0].splitlines() if line.startswith("| ")}
+    assert f"{ds_ref:.2f} (det.)" in rows["cs"], md
+    for r in ("a", "b"):  # one run, linked: the same figure in both rows
+        assert f"{cl['driving_score']:.2f}" in rows[r] and "(n=1)" in rows[r], md
+
+    stamp = (base / "results.json").stat().st_mtime_ns
+    again = run_sweep(sweeps, tmp_path, sim_clips)  # a finished sweep: nothing trained or driven
+    assert "evaluate: agent=" not in again, again[-2000:]
+    assert (base / "results.json").stat().st_mtime_ns == stamp
+
+
+def test_a_row_that_is_not_in_the_table_is_named(tmp_path):
+    sweeps = smoke_sweep(tmp_path)
+    done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "--config-dir", str(sweeps), "--config-name",
+                           "smoke", "row=zz", f"paths.runs={tmp_path / 'runs'}"],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode != 0 and "row='zz' is not a row of the table (rows: ['cs', 'a', 'b'])" in done.stderr
+
+
+def test_every_sweep_file_composes_and_its_grid_matches_its_table():
+    from omegaconf import OmegaConf
+
+    files = sorted((ROOT / "sweeps").glob("*.yaml"))
+    assert files, "sweeps/ holds no table"
+    for f in files:
+        cfg = OmegaConf.load(f)
+        grid = cfg.hydra.sweeper.params
+        assert [str(r) for r in str(grid.row).split(",")] == [str(r.id) for r in cfg.table.rows], f
+        assert [int(s) for s in str(grid.seed).split(",")] == list(cfg.table.seeds), f
+        assert cfg.table.name == f.stem and cfg.defaults[0] == "sweep_job", f
+        for r in cfg.table.rows:
+            if r.get("run"):
+                assert (ROOT / "conf" / "ablation" / f"{r.run}.yaml").is_file(), (f, r.run)
+            else:
+                assert (ROOT / "conf" / "agent" / f"{r.reference}.yaml").is_file(), (f, r.reference)
+        for routes in cfg.routes:
+            assert (ROOT / "conf" / "routes" / f"{routes}.yaml").is_file(), (f, routes)
