@@ -200,7 +200,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
 
     builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, world_targets=targets,
                             cot=cot_index.as_source() if cot_index else None, cot_enabled=bool(cfg.cot.enabled),
-                            yaw_offset=float(cfg.data.theta_offset), vision=vision, labels=cfg.data.labels,
+                            theta_offset=float(cfg.data.theta_offset), vision=vision, labels=cfg.data.labels,
                             pad_history=pad)
     balance: dict[str, Any] = {}
     keyframe_gain = float(cfg.data.get("keyframe_gain") or 0.0)

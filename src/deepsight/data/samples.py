@@ -67,7 +67,7 @@ def index_samples(clips: Sequence[FrameSource], stride: int = 1, history: int = 
 class SampleBuilder:
     """Builds the sample dict of docs/data_format.md for a (clip, frame) key.
 
-    yaw = theta + `yaw_offset` (0 for embedded clips, which store the yaw itself; a dataset
+    yaw = theta + `theta_offset` (0 for embedded clips, which store the yaw itself; a dataset
     whose theta is a compass heading configures it). With `vision` (a cache of the frozen
     vision tower's outputs) a sample carries `image_embeds` instead of images.
 
@@ -87,7 +87,7 @@ class SampleBuilder:
         world_targets: WorldTargetSource | None = None,
         cot: CotSource | None = None,
         cot_enabled: bool = False,
-        yaw_offset: float = 0.0,
+        theta_offset: float = 0.0,
         vision: VisionSource | None = None,
         load_images: bool = True,
         labels: str = "future",
@@ -103,14 +103,14 @@ class SampleBuilder:
         self.world_targets = world_targets
         self.cot = cot
         self.cot_enabled = cot_enabled
-        self.yaw_offset = yaw_offset
+        self.theta_offset = theta_offset
         self.vision = vision
         self.load_images = load_images and vision is None
 
     def pose(self, clip: Clip, frame: int) -> tuple[float, float, float]:
         a = clip.anno(frame)
         try:
-            return float(a["x"]), float(a["y"]), float(a["theta"]) + self.yaw_offset
+            return float(a["x"]), float(a["y"]), float(a["theta"]) + self.theta_offset
         except KeyError as e:
             raise ClipError(f"{clip.path}/anno/{frame:05d}.json.gz: missing key {e}") from e
 

@@ -57,7 +57,7 @@ class DeepSightAgent:
         inp = self.loaded.inputs
         self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
         self.jpeg_quality = inp.get("jpeg_quality")
-        self.yaw_offset = float(inp.get("theta_offset", 0.0))
+        self.theta_offset = float(inp.get("theta_offset", 0.0))
         self.every = round(hz / replan_hz)
         self.hz, self.replan_hz, self.constrained = hz, replan_hz, constrained
         self.dt = self.model.cfg.actions.dt
@@ -69,7 +69,7 @@ class DeepSightAgent:
         self.frames = LiveFrames(self.cameras, self.history_camera, self.jpeg_quality)
         self.vision.reset()
         # pad_history: a route starts at rest, so the history before frame 0 is frame 0
-        self.builder = SampleBuilder([self.frames], self.cameras, self.history_camera, yaw_offset=self.yaw_offset,
+        self.builder = SampleBuilder([self.frames], self.cameras, self.history_camera, theta_offset=self.theta_offset,
                                      vision=self.vision, pad_history=True, with_targets=False)
         self.held = HeldPlan(self.dt)
         self.log: list[dict[str, Any]] = []
