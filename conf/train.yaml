@@ -16,6 +16,14 @@ defaults:
   - logger: default
   - _self_
 
+# The default recipe's trajectory loss: each action token against a Gaussian of sigma 1 m
+# over the cells around its label (model.config.LossWeights; 0 = the paper's one-hot CE).
+# A tiny model from scratch learns the lateral offset at turns only with these ordinal
+# targets (dev10, seed 0: no route deviation at the three junction turns, against all
+# three left with one-hot CE; see the README's closed-loop table).
+loss:
+  traj_sigma: 1.0
+
 hydra:
   run:
     dir: ${paths.runs}/train/${name}/seed${seed}

@@ -16,7 +16,7 @@ labels: expert_plan
 balance_standstill: true
 # > 0: samples that constant velocity (the copycat) misses weigh 1 + gain x error / mean
 # error (deepsight.data.balance.keyframe_weights; 0 = off)
-keyframe_gain: 0.0
+keyframe_gain: 1.0
 val_fraction: 0.15  # of clips, stratified by scenario type
 max_val_samples: 192
 batch_size: 8

@@ -10,7 +10,7 @@ dtype: bfloat16
 gradient_checkpointing: true
 vision_seed: null
 ego_embedding: false  # the paper: Qwen reads the ego state from the text
-ego_far_route: false  # also the far command point (~50 m ahead) in the ego text
+ego_far_route: true  # also the far command point (~50 m ahead) in the ego text
 cache_vision: false  # the 3B tower's features of a full Bench2Drive set are too large to keep
 image_height: 252
 image_width: 448

@@ -25,5 +25,5 @@ history_frames: 4
 text_decimals: 1
 ego_past_waypoints: false
 ego_embedding: true  # the ego numbers also as one embedded token: a from-scratch LLM cannot learn digit arithmetic in minutes
-ego_far_route: false  # also the far command point (~50 m ahead) in the ego text and vector
+ego_far_route: true  # also the far command point (~50 m ahead) in the ego text and vector: the turn ahead before the ego is in it
 max_cot_tokens: 48
