@@ -89,7 +89,7 @@ def sample_inputs(cfg: DictConfig, clips: list[Clip], model: DeepSightModel, tar
         "labels": str(cfg.data.labels), "stride": int(cfg.data.stride),
         "jpeg_quality": quality[0] if len(quality) == 1 else None,
         # a frozen tower's fingerprint; a trained one is part of the checkpoint's weights
-        "vision_tower": hash_weights(model.vlm.model.visual) if model.cfg.model.freeze_vision else None,
+        "vision_tower": hash_weights(model.vision_tower) if model.cfg.model.freeze_vision else None,
         "world_target_encoder": str(getattr(targets.encoder, "source", "")) if targets is not None else None,
         "world_target_fingerprint": targets.encoder.fingerprint() if targets is not None else None,
     }

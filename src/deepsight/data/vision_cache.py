@@ -33,7 +33,7 @@ class VisionModel(Protocol):
     here so that the data layer never imports the model."""
 
     cfg: Any  # .model: freeze_vision, history_frames, backbone, image_height, image_width
-    vlm: Any  # .model.visual: the vision tower
+    vision_tower: torch.nn.Module
     training: bool
 
     def make_processor(self) -> Any: ...
@@ -73,7 +73,7 @@ class VisionFeatureCache:
         self.batch_images = batch_images
         m = model.cfg.model
         self.store = TensorStore(Path(cache_dir), {
-            "kind": "vision-features", "tower": hash_weights(model.vlm.model.visual), "backbone": m.backbone,
+            "kind": "vision-features", "tower": hash_weights(model.vision_tower), "backbone": m.backbone,
             "image": [m.image_height, m.image_width], "normalise": "clip-mean-std",
         }, prefix="vision")
         self._loaded: dict[str, tuple[dict[tuple[str, int], int], torch.Tensor]] = {}
@@ -181,4 +181,4 @@ class VisionFeatureCache:
         return None
 
     def _device(self) -> torch.device:
-        return next(self.model.vlm.model.visual.parameters()).device
+        return next(self.model.vision_tower.parameters()).device

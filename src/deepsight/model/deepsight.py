@@ -291,12 +291,17 @@ class DeepSightModel(nn.Module):
                 "lm_head": 0 if tied else n(self.vlm.lm_head.parameters()), "world": n(world)}
 
     # -- the prefill ------------------------------------------------------------------
+    @property
+    def vision_tower(self) -> nn.Module:
+        """Qwen2.5-VL's vision tower (frozen or trained; what feature caches fingerprint)."""
+        return self.vlm.model.visual
+
     def encode_images(self, pixel_values: torch.Tensor, image_grid_thw: torch.Tensor) -> torch.Tensor:
         """The vision tower: patches [N_patches, 1176] -> merged image embeddings
         [N_image_tokens, hidden], in batch order (what a feature cache stores)."""
         frozen = self.cfg.model.freeze_vision
         with torch.set_grad_enabled(torch.is_grad_enabled() and not frozen):
-            visual = self.vlm.model.visual
+            visual = self.vision_tower
             return visual(pixel_values.to(visual.dtype), grid_thw=image_grid_thw).pooler_output
 
     def _embed(self, batch: ModelBatch, input_ids: torch.Tensor, image_embeds: torch.Tensor | None) -> torch.Tensor:

@@ -118,7 +118,7 @@ def load_run(path: str | Path, checkpoint: str = "last", device: str | torch.dev
     model.to(device).eval()
     inputs = dict(hp["inputs"])
     want = inputs.get("vision_tower")
-    if want and hash_weights(model.vlm.model.visual) != want:
+    if want and hash_weights(model.vision_tower) != want:
         raise RunError(f"{ckpt_path}: the vision tower's weights do not match the fingerprint the run recorded "
                        f"({want}); the checkpoint is damaged or was edited")
     results = {}
