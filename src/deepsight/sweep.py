@@ -133,8 +133,7 @@ def run_trained(cfg: DictConfig, row: DictConfig) -> None:
             run_dir.parent.mkdir(parents=True, exist_ok=True)
             run_dir.symlink_to(Path("..") / twin.parent.name / twin.name)  # relative: runs/ may move
             print(f"sweep: {run_dir} is the same config as {twin}: linked, not trained again")
-    if not run_dir.is_symlink():
-        train(tcfg, run_dir)
+    train(tcfg, run_dir)  # trains, or returns a finished run (a linked one too) only if it is this config
     real = Path(os.path.relpath(run_dir.resolve()))  # a linked run is driven under its own path
     record_path = real / "results.json"
     record = json.loads(record_path.read_text())
