@@ -200,7 +200,7 @@ def test_gaps_are_explained_and_a_corrupt_record_is_not_fatal(tmp_path, capsys):
     expert = write_record(runs, "expert", None)
     expert.write_text(json.dumps({"name": "expert", "reference": True, "closed_loop": {"longest6": {}}}))
 
-    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out)]) == 0
+    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "--any-config"]) == 0
     printed = capsys.readouterr().out.strip().splitlines()
     assert printed == [f"{out / 'mini'}.{{md,tex,png}}: 2 cells filled, 4 missing, 1 unreadable records"]
     md = (out / "mini.md").read_text()
@@ -245,7 +245,7 @@ def test_reports_are_deterministic(full, tmp_path):
     sweeps, runs = full
     one, two = tmp_path / "one", tmp_path / "two"
     write_report(collect_table(load_specs(sweeps)[0], runs), one)
-    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(two), "mini"]) == 0
+    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(two), "--any-config", "mini"]) == 0
     for ext in (".md", ".tex"):
         assert (one / f"mini{ext}").read_bytes() == (two / f"mini{ext}").read_bytes()
     assert (two / "mini.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -255,11 +255,44 @@ def test_reports_are_deterministic(full, tmp_path):
 def test_cli_runs_as_a_module_and_rejects_an_unknown_table(full, tmp_path, capsys):
     sweeps, runs = full
     out = tmp_path / "out"
-    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out)]) == 0
+    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "--any-config"]) == 0
     line = f"{out / 'mini'}.{{md,tex,png}}: 5 cells filled, 1 missing, 0 unreadable records\n"
     assert capsys.readouterr().out == line
+    # without --any-config each row is composed from conf/: run_a is no ablation there
+    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out)]) == 2
+    assert "row a: cannot compose +ablation=run_a seed=0" in capsys.readouterr().err
     assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "nope"]) == 2
     assert "unknown table(s) nope" in capsys.readouterr().err
+
+
+def test_a_record_of_another_config_is_a_miss_naming_the_keys(full):
+    """A hand-run override or an older default under a row's folder is not that row."""
+    sweeps, runs = full
+    for seed in (0, 1, 2):
+        rec_path = runs / "train" / "run_a" / f"seed{seed}" / "results.json"
+        rec = json.loads(rec_path.read_text())
+        rec["config"] = {"optim": {"lr": 1e-3 if seed == 2 else 1e-4}, "seed": seed}
+        rec["data_fingerprint"] = "0123456789ab"
+        rec_path.write_text(json.dumps(rec))
+    spec = load_specs(sweeps)[0]
+    asked: list[tuple[str, int]] = []
+
+    def expected(row, seed):
+        asked.append((row.id, seed))
+        return {"optim": {"lr": 1e-4}, "seed": seed}, "0123456789ab"
+
+    result = collect_table(spec, runs, expected)
+    cell = result.cell("a", "DS")
+    assert cell.values == tuple(A_DS[:2]) and dict(cell.excluded) == {"other config": 1}
+    miss = next(m for m in result.misses if m.reason == "other config")
+    assert miss.seed == 2 and "optim.lr: 0.001 -> 0.0001" in miss.detail
+    assert "+ablation=run_a seed=2" in miss.detail
+    assert ("ref", 0) not in asked  # reference agents have no training config
+    # other clips make another run too; a fingerprint unknown on this machine is not held against it
+    assert collect_table(spec, runs, lambda r, s: ({"optim": {"lr": 1e-4}, "seed": s}, "ffffffffffff")) \
+        .cell("a", "DS").values == ()
+    assert collect_table(spec, runs, lambda r, s: ({"optim": {"lr": 1e-4}, "seed": s}, None)) \
+        .cell("a", "DS").n == 2
 
 
 def _bad(tmp_path: Path, change, name: str = "mini") -> str:

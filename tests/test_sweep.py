@@ -61,7 +61,7 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
     rec = json.loads((base / "results.json").read_text())
     cl = rec["closed_loop"]["dev10"]
     assert cl["routes_evaluated"] == cl["routes_expected"] == 10
-    assert 0.0 <= cl["driving_score"] <= 100.0 and cl["checkpoint"]["size"] > 0
+    assert 0.0 <= cl["driving_score"] <= 100.0 and len(cl["identity"]) == 12
     assert "cot_trigger_rate" in cl["agent"] and Path(cl["dir"]).resolve() == (base / "closed_loop" / "dev10").resolve()
     metrics = json.loads((base / "closed_loop" / "dev10" / "metrics.json").read_text())
     assert cl["driving_score"] == metrics["driving_score"]
@@ -70,7 +70,8 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
 
     from deepsight.reports.__main__ import main as reports_main
 
-    assert reports_main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(tmp_path / "reports")]) == 0
+    assert reports_main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(tmp_path / "reports"),
+                         "--override", f"paths.clips={sim_clips}"]) == 0  # the records are checked against the rows
     md = (tmp_path / "reports" / "smoke.md").read_text()
     ds_ref = ref["closed_loop"]["dev10"]["driving_score"]
     rows = {line.split("|")[1].strip(): line for line in md.split("## Paper")[0].splitlines() if line.startswith("| ")}
@@ -82,6 +83,14 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
     again = run_sweep(sweeps, tmp_path, sim_clips)  # a finished sweep: nothing trained or driven
     assert "evaluate: agent=" not in again, again[-2000:]
     assert (base / "results.json").stat().st_mtime_ns == stamp
+
+    # the same sweep with other sim settings: the stored figures are not reused under them,
+    # and the folder driven with the old ones is not resumed (a clear refusal)
+    done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "--config-dir", str(sweeps), "--config-name",
+                           "smoke", "row=cs", "eval_overrides=['max_steps=13']", f"paths.clips={sim_clips}",
+                           f"paths.cache={tmp_path / 'cache'}", f"paths.runs={runs}"],
+                          capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert done.returncode != 0 and "evaluated with a different ['max_steps']" in done.stderr, done.stderr[-2000:]
 
 
 def test_a_row_that_is_not_in_the_table_is_named(tmp_path):

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 
 from omegaconf import DictConfig, OmegaConf
 
 T = TypeVar("T")
+
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"  # the project's Hydra configs
 
 
 class ConfigError(ValueError):
@@ -77,3 +80,19 @@ def schema_node(cls: type) -> DictConfig:
 
     thaw(node)
     return node
+
+
+def compose(name: str, overrides: Sequence[str] = (), conf_dir: Path = CONF_DIR) -> DictConfig:
+    """conf/<name>.yaml with Hydra overrides, inside a running Hydra app (which then must
+    search conf/) or outside one. A missing file is named. Composing `train` needs
+    deepsight.schemas imported first (it registers the training schemas)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if not (conf_dir / f"{name}.yaml").is_file():
+        raise FileNotFoundError(f"{conf_dir / name}.yaml: no such config")
+    if GlobalHydra.instance().is_initialized():
+        return hydra_compose(name, overrides=list(overrides))
+    with initialize_config_dir(str(conf_dir), version_base="1.3"):
+        return hydra_compose(name, overrides=list(overrides))

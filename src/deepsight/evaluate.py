@@ -388,6 +388,21 @@ def _instantiate(plain: dict) -> Agent:
     return agent
 
 
+def evaluation_identity(cfg: Any, agent_name: str, routes: list[RouteSpec] | None = None) -> dict:
+    """What drives an evaluation, recorded in its folder (evaluate.json) and compared before
+    a folder is resumed or a sweep reuses its figures: the agent config and name, the
+    checkpoint it loads, the route list, the sim settings and the step cap. Not the worker
+    count or the videos: those do not change a route's record."""
+    from omegaconf import OmegaConf
+
+    from deepsight.sim.routes import load_routes
+
+    routes = load_routes(cfg.routes) if routes is None else routes
+    return {"agent": OmegaConf.to_container(cfg.agent, resolve=True), "agent_name": agent_name,
+            "routes": [route_id(r) for r in routes], "sim": OmegaConf.to_container(cfg.sim, resolve=True),
+            "max_steps": cfg.max_steps, "checkpoint": checkpoint_stamp(cfg.agent)}
+
+
 def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str) -> Bench2DriveMetrics:
     """Evaluate a composed conf/evaluate.yaml config into `out` (the CLI and the sweep
     job, `deepsight.sweep`, both come here): refuse a folder driven by anything else,
@@ -400,9 +415,7 @@ def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str)
     world_cfg = WorldConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True), where="conf/sim")
     sensors_cfg = OmegaConf.to_container(cfg.sensors, resolve=True) if cfg.get("sensors") is not None else None
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")
-    check_identity(out, {"agent": OmegaConf.to_container(cfg.agent, resolve=True), "agent_name": agent_name,
-                         "routes": [route_id(r) for r in routes], "sim": OmegaConf.to_container(cfg.sim, resolve=True),
-                         "max_steps": cfg.max_steps, "checkpoint": checkpoint_stamp(cfg.agent)})
+    check_identity(out, evaluation_identity(cfg, agent_name, routes))
     t0 = time.perf_counter()
     metrics = evaluate_agent(agent_factory_from_config(cfg.agent), routes, out, workers=int(cfg.workers),
                              world_cfg=world_cfg, sensors_cfg=sensors_cfg, max_steps=cfg.max_steps,

@@ -20,8 +20,9 @@ killed sweep started again resumes:
   first seed's job) into `runs/reference/AGENT/`.
 
 Closed-loop figures land in `results.json` under `closed_loop.<routes>` (the summary of
-the evaluation's metrics.json, its folder, and the checkpoint it drove); an entry whose
-evaluation is complete and whose checkpoint is unchanged is not driven again. Local
+the evaluation's metrics.json, its folder, and the hash of what drove it); an entry whose
+evaluation is complete and whose agent, checkpoint, routes and sim are unchanged is not
+driven again. Local
 parallelism: `hydra/launcher=joblib`; SLURM: `hydra/launcher=submitit_slurm` (see
 sweeps/README.md).
 """
@@ -36,11 +37,13 @@ from typing import Any
 
 import hydra
 from hydra import compose
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 import deepsight.schemas  # noqa: F401  (registers the training config's schemas)
 from deepsight.atomic import write_json_atomic
-from deepsight.evaluate import checkpoint_stamp, run_evaluation
+from deepsight.cache import stable_hash
+from deepsight.evaluate import evaluation_identity, run_evaluation
+from deepsight.reports.spec import ReportSpecError, Row, TableSpec, parse_spec
 from deepsight.runinfo import config_hash
 from deepsight.train import existing_clips_fingerprint, train
 
@@ -54,43 +57,63 @@ class SweepError(ValueError):
     """A sweep file or job that cannot run; names the file, row or key."""
 
 
-def find_row(cfg: DictConfig) -> DictConfig:
-    rows = cfg.table.rows
-    ids = [str(r.id) for r in rows]
-    if str(cfg.row) not in ids:
-        raise SweepError(f"sweep {cfg.table.name}: row={cfg.row!r} is not a row of the table (rows: {ids})")
-    return rows[ids.index(str(cfg.row))]
+def table_spec(cfg: DictConfig) -> TableSpec:
+    """The sweep file's table, checked by the parser `deepsight.reports` uses (so the job
+    and the report read a row the same way), with this job's train_overrides."""
+    if cfg.get("table") is None:
+        raise SweepError("no table: run a sweep file, e.g. python -m deepsight.sweep -m --config-dir sweeps "
+                         "--config-name world_model")
+    node = {"table": OmegaConf.to_container(cfg.table, resolve=True),
+            "train_overrides": OmegaConf.to_container(cfg.train_overrides, resolve=True)}
+    try:
+        return parse_spec(node, Path(f"sweeps/{cfg.table.get('name')}.yaml"))
+    except ReportSpecError as e:
+        raise SweepError(str(e)) from e
 
 
-def closed_loop_summary(eval_dir: Path, agent_cfg: Any) -> dict[str, Any]:
+def find_row(spec: TableSpec, row_id: Any) -> Row:
+    ids = [r.id for r in spec.rows]
+    if str(row_id) not in ids:
+        raise SweepError(f"sweep {spec.name}: row={row_id!r} is not a row of the table (rows: {ids})")
+    return spec.row(str(row_id))
+
+
+def identity_hash(eval_cfg: DictConfig, agent_name: str) -> str:
+    return stable_hash(evaluation_identity(eval_cfg, agent_name), 12)
+
+
+def closed_loop_summary(eval_dir: Path, identity: str) -> dict[str, Any]:
     """What results.json keeps of an evaluation: the headline figures, the model agent's
-    CoT rate and latency, where the routes are, and which checkpoint drove them."""
+    CoT rate and latency, where the routes are, and what drove them (`identity`: the hash
+    of `evaluate.evaluation_identity`: agent, checkpoint, route list, sim, step cap)."""
     body = json.loads((eval_dir / "metrics.json").read_text())
     out = {k: body[k] for k in SUMMARY_KEYS if k in body}
     if "agent" in body:
         a = body["agent"]
         out["agent"] = {k: a[k] for k in ("cot_trigger_rate", "latency_s", "decode_failures", "replans") if k in a}
     out["dir"] = str(eval_dir)
-    out["checkpoint"] = checkpoint_stamp(agent_cfg)
+    out["identity"] = identity
     return out
 
 
-def is_current(entry: dict[str, Any] | None, agent_cfg: Any) -> bool:
-    """A stored closed-loop entry that needs no new drive: complete, same checkpoint."""
+def is_current(entry: dict[str, Any] | None, identity: str) -> bool:
+    """A stored closed-loop entry that needs no new drive: complete, and driven by the same
+    agent, checkpoint, routes and sim as this job would drive it."""
     return bool(entry) and entry.get("routes_evaluated") == entry.get("routes_expected") \
-        and entry.get("checkpoint") == checkpoint_stamp(agent_cfg)
+        and entry.get("identity") == identity
 
 
 def evaluate_into(record_path: Path, record: dict[str, Any], eval_cfg: DictConfig, eval_dir: Path,
                   agent_name: str, routes: str) -> dict[str, Any]:
     """Drive `routes` (if not current) and store the summary under closed_loop.<routes>."""
     entry = record.get("closed_loop", {}).get(routes)
-    if is_current(entry, eval_cfg.agent):
-        log.info("%s: closed_loop.%s is complete for this checkpoint: not driven again", record_path, routes)
+    identity = identity_hash(eval_cfg, agent_name)
+    if is_current(entry, identity):
+        log.info("%s: closed_loop.%s is complete for this agent and checkpoint: not driven again", record_path, routes)
         return entry
-    run_evaluation(eval_cfg, eval_dir, agent_name, routes)
+    run_evaluation(eval_cfg, eval_dir, agent_name, routes)  # resumes the routes its folder already holds
     record = json.loads(record_path.read_text()) if record_path.is_file() else record  # re-read: another job may write
-    record.setdefault("closed_loop", {})[routes] = closed_loop_summary(eval_dir, eval_cfg.agent)
+    record.setdefault("closed_loop", {})[routes] = closed_loop_summary(eval_dir, identity)
     write_json_atomic(record_path, record)
     return record["closed_loop"][routes]
 
@@ -119,10 +142,9 @@ def shared_run(runs: Path, seed: int, want: str, name: str) -> Path | None:
     return None
 
 
-def run_trained(cfg: DictConfig, row: DictConfig) -> None:
+def run_trained(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     runs = Path(cfg.paths.runs)
-    tcfg = compose("train", overrides=[f"+ablation={row.run}", f"seed={cfg.seed}", *path_overrides(cfg),
-                                       *cfg.train_overrides])
+    tcfg = compose("train", overrides=[*spec.run_overrides(row, int(cfg.seed)), *path_overrides(cfg)])
     if tcfg.name != row.run:
         raise SweepError(f"conf/ablation/{row.run}.yaml sets name={tcfg.name!r}: a row's run must be named as its "
                          "ablation file (the reports look runs up by that name)")
@@ -146,8 +168,8 @@ def run_trained(cfg: DictConfig, row: DictConfig) -> None:
               f"SR {entry['success_rate']:.1f} -> {record_path}")
 
 
-def run_reference(cfg: DictConfig, row: DictConfig) -> None:
-    seeds = list(cfg.table.seeds)
+def run_reference(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
+    seeds = list(spec.seeds)
     if int(cfg.seed) != int(seeds[0]):
         print(f"sweep: reference {row.reference} is deterministic: driven by the seed-{seeds[0]} job only")
         return
@@ -165,14 +187,10 @@ def run_reference(cfg: DictConfig, row: DictConfig) -> None:
 
 @hydra.main(config_path=CONF, config_name="sweep_job", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    if cfg.get("table") is None:
-        raise SweepError("no table: run a sweep file, e.g. python -m deepsight.sweep -m --config-dir sweeps "
-                         "--config-name world_model")
-    row = find_row(cfg)
-    if (row.get("run") is None) == (row.get("reference") is None):
-        raise SweepError(f"sweeps/{cfg.table.name}.yaml row {row.id}: give exactly one of run: or reference:")
-    print(f"sweep {cfg.table.name}: row {row.id} seed {cfg.seed} routes {list(cfg.routes)}")
-    (run_reference if row.get("reference") else run_trained)(cfg, row)
+    spec = table_spec(cfg)
+    row = find_row(spec, cfg.row)
+    print(f"sweep {spec.name}: row {row.id} seed {cfg.seed} routes {list(cfg.routes)}")
+    (run_reference if row.reference else run_trained)(cfg, spec, row)
 
 
 if __name__ == "__main__":

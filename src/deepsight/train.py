@@ -24,7 +24,7 @@ from lightning.pytorch.loggers import CSVLogger, WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
-from deepsight.data.clips import Clip, clips_fingerprint, find_clips
+from deepsight.data.clips import Clip, clips_fingerprint, find_clips, folder_fingerprint
 from deepsight.data.datamodule import DeepSightDataModule, select_keys
 from deepsight.data.samples import SampleBuilder
 from deepsight.lit_module import DeepSightLitModule, OptimConfig
@@ -62,9 +62,7 @@ def load_clips(cfg: DictConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
 
 def existing_clips_fingerprint(cfg: DictConfig) -> str | None:
     """The fingerprint of the clips `cfg.data.clips` holds now (None: no clips yet)."""
-    root = Path(cfg.data.clips)
-    clips = find_clips(root).clips if root.is_dir() else []
-    return clips_fingerprint(clips) if clips else None
+    return folder_fingerprint(Path(cfg.data.clips))
 
 
 def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:

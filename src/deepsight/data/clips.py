@@ -126,6 +126,13 @@ def find_clips(root: Path, cameras: tuple[str, ...] = ()) -> ClipScan:
     return ClipScan(clips, rejected)
 
 
+def folder_fingerprint(root: Path) -> str | None:
+    """The fingerprint of the clips `root` holds now (None: no folder or no clip yet)."""
+    root = Path(root)
+    clips = find_clips(root).clips if root.is_dir() else []
+    return clips_fingerprint(clips) if clips else None
+
+
 def clips_fingerprint(clips: list[Clip]) -> str:
     """12 hex digits of a clip set: each clip's name and annotation files (not their
     modification times: copied data keeps it). A run records it; more or other clips

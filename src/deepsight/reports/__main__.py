@@ -8,10 +8,31 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
+from functools import cache
+from typing import Any
 
-from .collect import collect_table
+from .collect import Expected, collect_table
 from .render import write_report
-from .spec import ReportSpecError, load_specs
+from .spec import ReportSpecError, Row, TableSpec, load_specs
+
+
+def composed_runs(spec: TableSpec, fingerprint: Callable[[str], str | None], extra: list[str]) -> Expected:
+    """Each trained row's run as `python -m deepsight.train` composes it from conf/ now
+    (plus `extra`, e.g. the paths the sweep ran with), with the fingerprint of the clips its
+    data.clips holds (None when there are none here)."""
+    import deepsight.schemas  # noqa: F401  (registers the training schemas)
+    from deepsight.config import compose
+
+    def expected(row: Row, seed: int) -> tuple[dict[str, Any], str | None]:
+        overrides = [*spec.run_overrides(row, seed), *extra]
+        try:
+            cfg = compose("train", overrides)
+        except Exception as e:  # an ablation that does not exist, a bad train_overrides key
+            raise ReportSpecError(f"{spec.path}: row {row.id}: cannot compose {' '.join(overrides)}: {e}") from e
+        return cfg, fingerprint(cfg.data.clips)
+
+    return expected
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -20,6 +41,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweeps", default="sweeps", help="folder of <table>.yaml specs (default: sweeps)")
     parser.add_argument("--runs", default="runs", help="folder holding train/ and reference/ (default: runs)")
     parser.add_argument("--out", default="reports", help="where the reports go (default: reports)")
+    parser.add_argument("--any-config", action="store_true",
+                        help="count every finished record under a row's folder, whatever config trained it "
+                             "(default: only the run the row composes to from conf/ now)")
+    parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
+                        help="added when composing each row's run, e.g. paths.data=/big/disk when the sweep ran "
+                             "with its clips there (repeatable)")
     parser.add_argument("tables", nargs="*", metavar="TABLE", help="table names (default: every table)")
     args = parser.parse_args(argv)
     try:
@@ -33,10 +60,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: unknown table(s) {', '.join(unknown)}; {args.sweeps} has: {', '.join(names) or 'none'}",
               file=sys.stderr)
         return 2
+    from deepsight.data.clips import folder_fingerprint
+
+    fingerprint = cache(folder_fingerprint)  # one scan per clips folder, not per table
     for spec in specs:
         if args.tables and spec.name not in args.tables:
             continue
-        result = collect_table(spec, args.runs)
+        try:
+            result = collect_table(spec, args.runs, None if args.any_config else composed_runs(spec, fingerprint, args.override))
+        except ReportSpecError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         md = write_report(result, args.out)[0]
         print(f"{md.with_suffix('')}.{{md,tex,png}}: {result.filled} cells filled, {result.missing} missing, "
               f"{len(result.unreadable)} unreadable records")

@@ -10,13 +10,20 @@ import json
 import math
 import statistics
 from collections import Counter
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
+from deepsight.runinfo import config_diff
+
 from .spec import Claim, Column, Row, TableSpec
+
+# What a trained row's record must have been trained as: (config, clips fingerprint or None)
+# for row and seed, as `python -m deepsight.train` composes it (`TableSpec.run_overrides`).
+Expected = Callable[[Row, int], tuple[Mapping[str, Any], str | None]]
 
 VERDICT_RULE = (
     "d = mean(better) - mean(worse), sign flipped where lower is better; "
@@ -158,8 +165,20 @@ def _read(path: Path) -> tuple[dict[str, Any] | None, str]:
     return record, ""
 
 
-def collect_table(spec: TableSpec, runs: str | Path) -> TableResult:
-    """Read every record the spec names under `runs` and fill its cells."""
+def other_config(record: dict[str, Any], config: Mapping[str, Any], data: str | None) -> list[str]:
+    """How a run record differs from the run its row names (`runinfo.config_diff`; the
+    clips only when both fingerprints are known): [] when it is that run."""
+    diff = config_diff(record.get("config") or {}, config)
+    old = record.get("data_fingerprint")
+    if old is not None and data is not None and old != data:
+        diff.append(f"clips: fingerprint {old} -> {data}")
+    return diff
+
+
+def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None = None) -> TableResult:
+    """Read every record the spec names under `runs` and fill its cells. With `expected`,
+    a trained row's record counts only if it is the run the row composes to: a record of
+    another config (a hand-run override, an older default) is a miss naming the keys."""
     runs = Path(runs)
     result = TableResult(spec=spec, cells={}, records={})
     values: list[dict[str, Any]] = []
@@ -177,6 +196,10 @@ def collect_table(spec: TableSpec, runs: str | Path) -> TableResult:
             elif record.get("status", "finished") != "finished":
                 result.misses.append(Miss(row.id, seed, None, "unfinished",
                                           f"{path}: status {record.get('status')!r}"))
+            elif expected is not None and seed is not None and (diff := other_config(record, *expected(row, seed))):
+                shown = "; ".join(diff[:4]) + (f"; and {len(diff) - 4} more" if len(diff) > 4 else "")
+                result.misses.append(Miss(row.id, seed, None, "other config",
+                                          f"{path} is not {' '.join(spec.run_overrides(row, seed))}: {shown}"))
             else:
                 usable.append((seed, path, record))
         result.records[row.id] = len(usable)

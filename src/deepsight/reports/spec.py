@@ -80,6 +80,14 @@ class TableSpec:
     rows: tuple[Row, ...]
     claims: tuple[Claim, ...] = ()
     notes: str = ""
+    train_overrides: tuple[str, ...] = ()  # the sweep file's, added to every row's training
+
+    def run_overrides(self, row: Row, seed: int) -> list[str]:
+        """What `python -m deepsight.train` composes a trained row's run from: the sweep
+        job trains it so, and the reports compare each record's config with it."""
+        if row.run is None:
+            raise ReportSpecError(f"{self.path}: row {row.id} is a reference agent, not a trained run")
+        return [f"+ablation={row.run}", f"seed={seed}", *self.train_overrides]
 
     def column(self, key: str) -> Column:
         return next(c for c in self.columns if c.key == key)
@@ -186,11 +194,22 @@ def load_spec(path: str | Path) -> TableSpec:
     path = Path(path)
     try:
         cfg = OmegaConf.load(path)
-        node = OmegaConf.to_container(cfg.table, resolve=True) if "table" in cfg else None
+        node = {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+                for k in ("table", "train_overrides") if k in cfg}
     except Exception as e:  # YAML syntax, a broken interpolation: a spec error of this file
         raise ReportSpecError(f"{path}: cannot read table: {e}") from e
+    return parse_spec(node, path)
+
+
+def parse_spec(sweep: Any, path: Path) -> TableSpec:
+    """The TableSpec of a sweep file's contents (`table:` and `train_overrides:`), read from
+    disk by `load_spec` or composed by the sweep job (its overrides included)."""
+    node = sweep.get("table") if isinstance(sweep, dict) else None
     if not isinstance(node, dict):
         raise ReportSpecError(f"{path}: missing key table (a mapping)")
+    overrides = sweep.get("train_overrides") or []
+    if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
+        raise ReportSpecError(f"{path}: train_overrides must be a list of key=value strings, got {overrides!r}")
     _known(node, {"name", "paper_label", "caption", "seeds", "describe", "columns", "rows", "claims", "notes"},
            "table", path)
     name = str(_need(node, "name", "table", path))
@@ -216,7 +235,8 @@ def load_spec(path: str | Path) -> TableSpec:
                    for i, c in enumerate(_list(node, "claims", "table", path, required=False)))
     return TableSpec(name=name, path=path, paper_label=str(_need(node, "paper_label", "table", path)),
                      caption=str(_need(node, "caption", "table", path)), seeds=tuple(seeds), describe=describe,
-                     columns=columns, rows=rows, claims=claims, notes=str(node.get("notes") or "").strip())
+                     columns=columns, rows=rows, claims=claims, notes=str(node.get("notes") or "").strip(),
+                     train_overrides=tuple(overrides))
 
 
 def load_specs(sweeps_dir: str | Path) -> list[TableSpec]:

@@ -42,12 +42,12 @@ from typing import Any
 
 from tqdm import tqdm
 
+from deepsight.config import CONF_DIR, compose
 from deepsight.sim.clip_writer import ClipInfo, ClipWriter, clip_name, is_complete
 from deepsight.sim.sensors import SensorConfig, SensorSuite
 from deepsight.sim.state import Control
 from deepsight.sim.weather import make_weather
 
-CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 SUMMARY_FILE = "collect_summary.json"
 
 
@@ -258,15 +258,7 @@ def _overrides(mapping: Mapping[str, Any], prefix: str = "") -> list[str]:
 
 def compose_config(overrides: Sequence[str] = ()) -> Any:
     """`conf/collect.yaml` with Hydra overrides (inside a running Hydra app too)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    if not (CONF_DIR / "collect.yaml").is_file():
-        raise FileNotFoundError(f"{CONF_DIR / 'collect.yaml'}: the collect config is missing")
-    if GlobalHydra.instance().is_initialized():
-        return compose("collect", overrides=list(overrides))
-    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
-        return compose("collect", overrides=list(overrides))
+    return compose("collect", overrides)
 
 
 def _as_config(cfg_or_args: Any) -> Any:
