@@ -59,7 +59,8 @@ TABLES := $(basename $(notdir $(wildcard sweeps/*.yaml)))
 sweep-%: setup
 	$(BIN)/python -m deepsight.sweep -m --config-dir sweeps --config-name $* $(ARGS)
 
-sweeps: $(addprefix sweep-,$(TABLES))
+# latency last: its adaptive row reads the CoT rate of the main table's `full` on eval
+sweeps: $(addprefix sweep-,$(filter-out latency,$(TABLES))) sweep-latency
 
 # Every table of reports/ from the records that exist (fast: nothing is trained or driven);
 # a cell without records says why.

@@ -12,6 +12,7 @@ routes: [dev10]      # route sets every row is driven on (conf/routes/)
 workers: 2           # closed-loop evaluation processes
 train_overrides: []  # added to every row's training, e.g. [trainer.max_steps=200] for a smoke sweep
 eval_overrides: []   # added to every evaluation
+bench_args: []       # a benchmark table's arguments (python -m deepsight.bench.<table> ...)
 
 hydra:
   job:

@@ -336,15 +336,10 @@ def test_sources_split_on_dots_unless_given_as_a_list(tmp_path):
     assert spec.rows[0].paper == {"DS": 74.79, "L2": 0.3} and spec.rows[0].describe == {"type": "DINOv3"}
 
 
-def test_the_repository_sweeps_name_existing_ablations_and_agents():
+def test_every_repository_sweep_is_a_table_the_reports_read():
+    """(That each row names an existing ablation, agent or bench: tests/test_sweep.py.)"""
     files = sorted((ROOT / "sweeps").glob("*.yaml"))
-    if not files:
-        pytest.skip("no sweeps/*.yaml in the repository yet: the paper-table sweeps have not landed")
+    assert files, "sweeps/ holds no table"
     specs = load_specs(ROOT / "sweeps")
     assert [s.name for s in specs] == [f.stem for f in files]
-    for spec in specs:
-        for row in spec.rows:
-            if row.run is not None:
-                assert (ROOT / "conf" / "ablation" / f"{row.run}.yaml").is_file(), (spec.path, row.id, row.run)
-            else:
-                assert (ROOT / "conf" / "agent" / f"{row.reference}.yaml").is_file(), (spec.path, row.id)
+    assert all(s.rows and s.columns for s in specs)

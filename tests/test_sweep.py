@@ -115,7 +115,40 @@ def test_every_sweep_file_composes_and_its_grid_matches_its_table():
         for r in cfg.table.rows:
             if r.get("run"):
                 assert (ROOT / "conf" / "ablation" / f"{r.run}.yaml").is_file(), (f, r.run)
-            else:
+            elif r.get("reference"):
                 assert (ROOT / "conf" / "agent" / f"{r.reference}.yaml").is_file(), (f, r.reference)
+            else:
+                assert (ROOT / "src" / "deepsight" / "bench" / f"{f.stem}.py").is_file(), (f, r.bench)
         for routes in cfg.routes:
             assert (ROOT / "conf" / "routes" / f"{routes}.yaml").is_file(), (f, routes)
+
+
+def test_the_latency_table_is_measured_once_and_reported(tmp_path, capsys):
+    """Bench rows: the first row's job runs deepsight.bench.latency into runs/bench/latency,
+    the other rows' jobs measure nothing, and the report reads each row from that record."""
+    runs = tmp_path / "runs"
+    args = "bench_args=[--repeats,'1',--warmup,'0',--threads,'1',--cot-rate,'0.25']"
+
+    def job(row: str) -> str:
+        done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "--config-dir", str(ROOT / "sweeps"),
+                               "--config-name", "latency", f"row={row}", args, f"paths.runs={runs}"],
+                              capture_output=True, text=True, timeout=600, cwd=ROOT)
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+        return done.stdout
+
+    assert "sweep: bench latency ->" in job("baseline")
+    record = json.loads((runs / "bench" / "latency" / "results.json").read_text())
+    assert record["argv"][-1] == "0.25" and record["rows"]["adaptive"]["cot_rate"] == 0.25
+    assert "measured with the others" in job("adaptive")
+    assert "not measured again" in job("baseline")
+
+    from deepsight.reports.__main__ import main as reports_main
+
+    out = tmp_path / "reports"
+    assert reports_main(["--sweeps", str(ROOT / "sweeps"), "--runs", str(runs), "--out", str(out), "latency"]) == 0
+    md = (out / "latency.md").read_text()
+    for row, r in record["rows"].items():
+        line = next(x for x in md.splitlines() if x.startswith(f"| {row} |"))
+        assert f"{r['total_ms']:.1f} (1 run)" in line and f"{r['added_pct']:.2f} (1 run)" in line, line
+    assert "Latent world queries add less time than FSDrive-style autoregressive codes (Add. Time %: row wm_no_cot " \
+           "over row vae_five): **holds**" in md

@@ -18,6 +18,9 @@ killed sweep started again resumes:
   config trains once per seed.
 - reference rows (`reference: AGENT`, conf/agent/): deterministic, driven once (the
   first seed's job) into `runs/reference/AGENT/`.
+- benchmark rows (`bench: ROW`, e.g. the latency table): `python -m
+  deepsight.bench.<table> <bench_args>` measures every row once into
+  `runs/bench/<table>/results.json`.
 
 Closed-loop figures land in `results.json` under `closed_loop.<routes>` (the summary of
 the evaluation's metrics.json, its folder, and the hash of what drove it); an entry whose
@@ -43,6 +46,7 @@ import deepsight.schemas  # noqa: F401  (registers the training config's schemas
 from deepsight.atomic import write_json_atomic
 from deepsight.cache import stable_hash
 from deepsight.evaluate import evaluation_identity, run_evaluation
+from deepsight.reports.collect import bench_record
 from deepsight.reports.spec import ReportSpecError, Row, TableSpec, parse_spec
 from deepsight.runinfo import config_hash
 from deepsight.train import existing_clips_fingerprint, train
@@ -64,7 +68,8 @@ def table_spec(cfg: DictConfig) -> TableSpec:
         raise SweepError("no table: run a sweep file, e.g. python -m deepsight.sweep -m --config-dir sweeps "
                          "--config-name world_model")
     node = {"table": OmegaConf.to_container(cfg.table, resolve=True),
-            "train_overrides": OmegaConf.to_container(cfg.train_overrides, resolve=True)}
+            "train_overrides": OmegaConf.to_container(cfg.train_overrides, resolve=True),
+            "bench_args": OmegaConf.to_container(cfg.bench_args, resolve=True)}
     try:
         return parse_spec(node, Path(f"sweeps/{cfg.table.get('name')}.yaml"))
     except ReportSpecError as e:
@@ -185,12 +190,40 @@ def run_reference(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
         print(f"sweep: reference {row.reference} on {routes}: DS {entry['driving_score']:.2f} -> {record_path}")
 
 
+def run_bench(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
+    """A table of benchmark rows (e.g. latency) is `python -m deepsight.bench.<table>
+    <bench_args>`, measured once (by the job of its first row and seed) into
+    runs/bench/<table>/results.json; a record made with the same arguments is kept."""
+    import importlib
+
+    first = next(r for r in spec.rows if r.bench is not None)
+    if row.id != first.id or int(cfg.seed) != int(spec.seeds[0]):
+        print(f"sweep: bench row {row.bench}: measured with the others by the job of row {first.id}, "
+              f"seed {spec.seeds[0]}")
+        return
+    path = bench_record(Path(cfg.paths.runs), spec)
+    args = list(spec.bench_args)
+    if path.is_file() and json.loads(path.read_text()).get("argv") == args:
+        print(f"sweep: {path} was measured with these arguments: not measured again")
+        return
+    try:
+        bench = importlib.import_module(f"deepsight.bench.{spec.name}")
+    except ModuleNotFoundError as e:
+        raise SweepError(f"sweeps/{spec.name}.yaml has bench rows but there is no deepsight.bench.{spec.name}") from e
+    try:
+        out = bench.main(args)
+    except SystemExit as e:  # the bench's own argument errors (e.g. an --eval-dir without metrics.json)
+        raise SweepError(f"python -m deepsight.bench.{spec.name} {' '.join(args)}: {e}") from e
+    write_json_atomic(path, {"name": spec.name, "argv": args, "status": "finished", **out})
+    print(f"sweep: bench {spec.name} -> {path}")
+
+
 @hydra.main(config_path=CONF, config_name="sweep_job", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     spec = table_spec(cfg)
     row = find_row(spec, cfg.row)
     print(f"sweep {spec.name}: row {row.id} seed {cfg.seed} routes {list(cfg.routes)}")
-    (run_reference if row.reference else run_trained)(cfg, spec, row)
+    {"run": run_trained, "reference": run_reference, "bench": run_bench}[row.kind](cfg, spec, row)
 
 
 if __name__ == "__main__":

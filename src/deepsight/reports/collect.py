@@ -19,7 +19,7 @@ import pandas as pd
 
 from deepsight.runinfo import config_diff
 
-from .spec import Claim, Column, Row, TableSpec
+from .spec import Claim, Column, Row, TableSpec, source_text
 
 # What a trained row's record must have been trained as: (config, clips fingerprint or None)
 # for row and seed, as `python -m deepsight.train` composes it (`TableSpec.run_overrides`).
@@ -27,7 +27,7 @@ Expected = Callable[[Row, int], tuple[Mapping[str, Any], str | None]]
 
 VERDICT_RULE = (
     "d = mean(better) - mean(worse), sign flipped where lower is better; "
-    "se = sqrt(sd_b^2/n_b + sd_w^2/n_w), sd = 0 for a deterministic (det.) row. "
+    "se = sqrt(sd_b^2/n_b + sd_w^2/n_w), sd = 0 for a deterministic (det.) row or a benchmark's one run. "
     "holds if d > 2·se and d > 0; contradicted if d < -2·se; otherwise not resolved. "
     "A trained row with n < 2 gives \"not resolved: n < 2\" (two det. rows are compared as they are); "
     "a missing cell makes the claim not testable."
@@ -64,6 +64,7 @@ class Cell:
     expected: int
     deterministic: bool
     excluded: tuple[tuple[str, int], ...] = ()  # (reason, how many records) not counted here
+    measured: bool = False  # a benchmark row's one measurement (deterministic only in having no seeds)
 
     @property
     def n(self) -> int:
@@ -127,17 +128,25 @@ class TableResult:
         return self.cells[(row, column)]
 
 
+def bench_record(runs: Path, spec: TableSpec) -> Path:
+    """The one record of a table's benchmark rows (written by the sweep job)."""
+    return Path(runs) / "bench" / spec.name / "results.json"
+
+
 def record_paths(spec: TableSpec, row: Row, runs: Path) -> list[tuple[int | None, Path]]:
     """(seed, results.json) for each record the row should have; seed None for a reference."""
     if row.reference is not None:
         return [(None, runs / "reference" / row.reference / "results.json")]
+    if row.bench is not None:
+        return [(None, bench_record(runs, spec))]
     return [(s, runs / "train" / str(row.run) / f"seed{s}" / "results.json") for s in spec.seeds]
 
 
-def _value(record: dict[str, Any], column: Column, path: Path) -> tuple[float | None, str, str]:
-    """(value, reason, detail): the value at `column.source`, or why there is none. A
-    closed-loop value counts only when its block (closed_loop.<routes>) evaluated every route."""
-    src = column.source
+def _value(record: dict[str, Any], column: Column, path: Path, row: Row) -> tuple[float | None, str, str]:
+    """(value, reason, detail): the value at `column.source` (`{bench}` = a bench row's
+    name), or why there is none. A closed-loop value counts only when its block
+    (closed_loop.<routes>) evaluated every route."""
+    src = tuple(p.replace("{bench}", row.bench or "{bench}") for p in column.source)
     if src[0] == "closed_loop" and len(src) > 2:
         block = (record.get("closed_loop") or {}).get(src[1])
         if not isinstance(block, dict):
@@ -148,10 +157,10 @@ def _value(record: dict[str, Any], column: Column, path: Path) -> tuple[float | 
     node: Any = record
     for part in src:
         if not isinstance(node, dict) or part not in node:
-            return None, f"no {column.source_text}", f"{path} has no key {part!r} (source {column.source_text})"
+            return None, f"no {source_text(src)}", f"{path} has no key {part!r} (source {column.source_text})"
         node = node[part]
     if isinstance(node, bool) or not isinstance(node, int | float) or not math.isfinite(node):
-        return None, "not a number", f"{path}: {column.source_text} = {node!r}"
+        return None, "not a number", f"{path}: {source_text(src)} = {node!r}"
     return float(node), "", ""
 
 
@@ -186,7 +195,7 @@ def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None =
         usable: list[tuple[int | None, Path, dict[str, Any]]] = []
         for seed, path in record_paths(spec, row, runs):
             if not path.is_file():
-                result.misses.append(Miss(row.id, seed, None, "not run" if row.deterministic else "not trained",
+                result.misses.append(Miss(row.id, seed, None, "not trained" if row.run else "not run",
                                           f"{path} does not exist"))
                 continue
             record, error = _read(path)
@@ -205,7 +214,7 @@ def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None =
         result.records[row.id] = len(usable)
         for column in spec.columns:
             for seed, path, record in usable:
-                value, reason, detail = _value(record, column, path)
+                value, reason, detail = _value(record, column, path, row)
                 if value is None:
                     result.misses.append(Miss(row.id, seed, column.key, reason, detail))
                 else:
@@ -220,6 +229,7 @@ def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None =
             result.cells[(row.id, column.key)] = Cell(
                 row=row.id, column=column.key, values=tuple(vals.tolist()),
                 expected=1 if row.deterministic else len(spec.seeds), deterministic=row.deterministic,
+                measured=row.bench is not None,
                 excluded=tuple(why.items()))
     return result
 
@@ -248,4 +258,4 @@ def judge(claim: Claim, result: TableResult) -> Verdict:
 
 
 def _n(cell: Cell) -> str:
-    return "det." if cell.deterministic else str(cell.n)
+    return ("1 run" if cell.measured else "det.") if cell.deterministic else str(cell.n)

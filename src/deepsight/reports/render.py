@@ -44,7 +44,7 @@ def _n_text(result: TableResult, row: Row) -> str:
     k = result.records[row.id]
     expected = 1 if row.deterministic else len(result.spec.seeds)
     if row.deterministic and k == 1:
-        return "det."
+        return "det." if row.reference else "1 run"
     return str(k) if k == expected else f"{k} of {expected}"
 
 
@@ -54,7 +54,7 @@ def _md_cell(cell: Cell, column: Column, best: str | None) -> str:
     mean = _f(cell.mean, column.digits)
     text = f"**{mean}**" if mean == best and not cell.deterministic else mean
     if cell.deterministic:
-        return f"{text} (det.)"
+        return f"{text} (det.)" if not cell.measured else f"{text} (1 run)"
     if cell.sd is not None:
         text += f" ± {_f(cell.sd, column.digits)}"
     n = f"n={cell.n}" if cell.n == cell.expected else f"n={cell.n} of {cell.expected}"
@@ -77,6 +77,8 @@ def _arrow(column: Column, latex: bool = False) -> str:
 
 def _who(spec: TableSpec, row_id: str) -> str:
     row = spec.row(row_id)
+    if row.bench:
+        return f"row {row.id} (bench row `{row.bench}`)"
     return f"row {row.id} (`{row.run}`)" if row.run else f"row {row.id} (reference `{row.reference}`)"
 
 
@@ -112,7 +114,7 @@ def render_markdown(result: TableResult) -> str:
            *_md_table([*head, *(f"{c.label} {_arrow(c)}" for c in spec.columns), "n"], measured), "",
            "Cells: mean ± sample sd (ddof=1) over seeds " + ", ".join(str(s) for s in spec.seeds)
            + "; `n=k of m` when seeds are missing; `det.` = the one run of a deterministic reference agent "
-           "(no spread). **Bold**: best mean per column among the trained rows. Sources: "
+           "(no spread); `1 run` = one benchmark measurement (its own median over repeats). **Bold**: best mean per column among the trained rows. Sources: "
            + "; ".join(f"{c.label} = `{c.source_text}`" for c in spec.columns) + ".", "",
            "## Paper (numbers reported in the paper, not measured here)", "",
            *_md_table([*head, *(f"{c.label} {_arrow(c)}" for c in spec.columns)], paper), "",

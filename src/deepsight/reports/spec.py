@@ -37,25 +37,37 @@ class Column:
     @property
     def source_text(self) -> str:
         """The source as the spec wrote it: dotted, or as a list when a key holds a dot."""
-        if any("." in p for p in self.source):
-            return "[" + ", ".join(self.source) + "]"
-        return ".".join(self.source)
+        return source_text(self.source)
+
+
+def source_text(parts: tuple[str, ...]) -> str:
+    if any("." in p for p in parts):
+        return "[" + ", ".join(parts) + "]"
+    return ".".join(parts)
 
 
 @dataclass(frozen=True)
 class Row:
-    """One table row: a trained run (`run`, one record per seed) or a deterministic
-    reference agent (`reference`, one record)."""
+    """One table row: a trained run (`run`, one record per seed), a deterministic
+    reference agent (`reference`, one record), or a row of a benchmark (`bench`: the name
+    of a row in the one record `runs/bench/<table>/results.json`; a column's source reads
+    it through `{bench}`)."""
 
     id: str
     describe: dict[str, str]
     run: str | None = None
     reference: str | None = None
+    bench: str | None = None
     paper: dict[str, float] = field(default_factory=dict)
 
     @property
+    def kind(self) -> str:
+        return "run" if self.run is not None else "reference" if self.reference is not None else "bench"
+
+    @property
     def deterministic(self) -> bool:
-        return self.reference is not None
+        """One record, no seeds: a reference agent's drive or a benchmark's measurement."""
+        return self.run is None
 
 
 @dataclass(frozen=True)
@@ -81,6 +93,7 @@ class TableSpec:
     claims: tuple[Claim, ...] = ()
     notes: str = ""
     train_overrides: tuple[str, ...] = ()  # the sweep file's, added to every row's training
+    bench_args: tuple[str, ...] = ()  # the sweep file's arguments of its benchmark (bench rows)
 
     def run_overrides(self, row: Row, seed: int) -> list[str]:
         """What `python -m deepsight.train` composes a trained row's run from: the sweep
@@ -151,10 +164,10 @@ def _column(node: Any, where: str, path: Path) -> Column:
 
 def _row(node: Any, where: str, path: Path, describe: tuple[Describe, ...], columns: set[str]) -> Row:
     row_id = str(_need(node, "id", where, path))
-    _known(node, {"id", "run", "reference", "paper", *(d.key for d in describe)}, where, path)
-    run, reference = node.get("run"), node.get("reference")
-    if (run is None) == (reference is None):
-        raise ReportSpecError(f"{path}: {where} (id {row_id}) needs exactly one of run/reference")
+    _known(node, {"id", "run", "reference", "bench", "paper", *(d.key for d in describe)}, where, path)
+    run, reference, bench = node.get("run"), node.get("reference"), node.get("bench")
+    if sum(v is not None for v in (run, reference, bench)) != 1:
+        raise ReportSpecError(f"{path}: {where} (id {row_id}) needs exactly one of run/reference/bench")
     paper = node.get("paper") or {}
     if not isinstance(paper, dict):
         raise ReportSpecError(f"{path}: {where}.paper must be a mapping of column key to number")
@@ -166,7 +179,7 @@ def _row(node: Any, where: str, path: Path, describe: tuple[Describe, ...], colu
             raise ReportSpecError(f"{path}: {where}.paper.{key} must be a number, got {value!r}")
     return Row(id=row_id, describe={d.key: str(_need(node, d.key, where, path)) for d in describe},
                run=None if run is None else str(run), reference=None if reference is None else str(reference),
-               paper={k: float(v) for k, v in paper.items()})
+               bench=None if bench is None else str(bench), paper={k: float(v) for k, v in paper.items()})
 
 
 def _claim(node: Any, where: str, path: Path, rows: set[str], columns: set[str]) -> Claim:
@@ -195,7 +208,7 @@ def load_spec(path: str | Path) -> TableSpec:
     try:
         cfg = OmegaConf.load(path)
         node = {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
-                for k in ("table", "train_overrides") if k in cfg}
+                for k in ("table", "train_overrides") if k in cfg}  # bench_args: the sweep job's
     except Exception as e:  # YAML syntax, a broken interpolation: a spec error of this file
         raise ReportSpecError(f"{path}: cannot read table: {e}") from e
     return parse_spec(node, path)
@@ -208,8 +221,11 @@ def parse_spec(sweep: Any, path: Path) -> TableSpec:
     if not isinstance(node, dict):
         raise ReportSpecError(f"{path}: missing key table (a mapping)")
     overrides = sweep.get("train_overrides") or []
+    bench_args = sweep.get("bench_args") or []
     if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
         raise ReportSpecError(f"{path}: train_overrides must be a list of key=value strings, got {overrides!r}")
+    if not isinstance(bench_args, list) or not all(isinstance(o, str) for o in bench_args):
+        raise ReportSpecError(f"{path}: bench_args must be a list of strings, got {bench_args!r}")
     _known(node, {"name", "paper_label", "caption", "seeds", "describe", "columns", "rows", "claims", "notes"},
            "table", path)
     name = str(_need(node, "name", "table", path))
@@ -236,7 +252,7 @@ def parse_spec(sweep: Any, path: Path) -> TableSpec:
     return TableSpec(name=name, path=path, paper_label=str(_need(node, "paper_label", "table", path)),
                      caption=str(_need(node, "caption", "table", path)), seeds=tuple(seeds), describe=describe,
                      columns=columns, rows=rows, claims=claims, notes=str(node.get("notes") or "").strip(),
-                     train_overrides=tuple(overrides))
+                     train_overrides=tuple(overrides), bench_args=tuple(bench_args))
 
 
 def load_specs(sweeps_dir: str | Path) -> list[TableSpec]:
