@@ -83,6 +83,9 @@ def test_train_writes_checkpoint_and_results(tmp_path, sim_clips, ablation):
     assert ("val/loss_world" in m) == (EXPECTED[ablation][0] != "none")
     assert ("val/loss_cot" in m) == EXPECTED[ablation][3]
     assert m["val/samples"] > 0 and m["val/l2_avg"] >= 0 and "val/l2_cv_avg" in m
+    for t in ("0.5s", "1s", "1.5s", "2s"):  # open-loop collision rates, both conventions
+        assert 0.0 <= m[f"val/col_{t}"] <= 1.0 and (m[f"val/col_stp3_{t}"] != m[f"val/col_stp3_{t}"]
+                                                     or 0.0 <= m[f"val/col_stp3_{t}"] <= 1.0)
     assert sum(saved["decode_failures"].values()) == m["val/decode_failures"]  # every failure has its reason
     assert saved["tokens_per_sample"]["world"] == {"vae_five": 5 * 64 + 2, "full": 5 * 17 + 2, "no_wm_no_cot": 0}[ablation]
     assert (out / "csv" / "metrics.csv").is_file()

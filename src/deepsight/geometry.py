@@ -38,3 +38,15 @@ def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> 
     hl, hw = length / 2, width / 2
     local = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw]])
     return local @ np.array([[c, -s], [s, c]]).T + np.array([x, y])
+
+
+def rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Separating-axis test of two rectangles given as [4, 2] corners."""
+    for poly in (a, b):
+        for k in range(2):
+            edge = poly[k + 1] - poly[k]
+            axis = np.array([-edge[1], edge[0]])
+            pa, pb = a @ axis, b @ axis
+            if pa.max() < pb.min() or pb.max() < pa.min():
+                return False
+    return True

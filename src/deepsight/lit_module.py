@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from deepsight.conventions import constant_velocity
-from deepsight.metrics.open_loop import l2_at, l2_errors, manoeuvre_masks
+from deepsight.metrics.open_loop import collision_rates, l2_at, l2_errors, manoeuvre_masks
 
 
 @dataclass
@@ -63,7 +63,7 @@ class DeepSightLitModule(L.LightningModule):
         return out.loss
 
     def on_validation_epoch_start(self) -> None:
-        self._val = {"l2": [], "l2_cv": [], "fail": [], "gt": [], "speed": []}
+        self._val = {"l2": [], "l2_cv": [], "fail": [], "gt": [], "speed": [], "pred": [], "boxes": []}
         self.decode_failures = {}
 
     def validation_step(self, batch: Any, batch_idx: int) -> None:
@@ -81,6 +81,9 @@ class DeepSightLitModule(L.LightningModule):
         self._val["l2_cv"].append(l2_errors(constant_velocity(batch.speed.cpu().numpy()), gt))
         self._val["gt"].append(gt)
         self._val["speed"].append(batch.speed.cpu().numpy())
+        if batch.meta and all("future_boxes" in m for m in batch.meta):
+            self._val["pred"].append(pred)
+            self._val["boxes"] += [m["future_boxes"] for m in batch.meta]
         self._val["fail"] += [not p.ok for p in preds]
         for p in preds:
             if not p.ok:
@@ -104,6 +107,11 @@ class DeepSightLitModule(L.LightningModule):
             if mask.any():
                 self.log(f"val/l2_{name}", float(l2[mask].mean()))
                 self.log(f"val/l2_{name}_ratio_to_cv", float(l2[mask].mean() / max(cv[mask].mean(), 1e-6)))
+        if self._val["boxes"] and len(self._val["boxes"]) == len(l2):  # every sample has its agents' boxes
+            rates = collision_rates(np.concatenate(self._val["pred"]), np.concatenate(self._val["gt"]),
+                                    self._val["boxes"], dt=self.model.cfg.actions.dt)
+            for name, value in rates.items():  # col_<t>: UniAD; col_stp3_<t>: ST-P3 (metrics.open_loop)
+                self.log(f"val/{name}", value)
         self.log("val/decode_failures", float(np.sum(self._val["fail"])))
         self.log("val/samples", float(len(l2)))
 

@@ -196,10 +196,12 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         vision_stats = vision.prepare(clips, keys)
     timing["vision_s"] = time.perf_counter() - t
 
-    builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, world_targets=targets,
-                            cot=cot_index.as_source() if cot_index else None, cot_enabled=bool(cfg.cot.enabled),
-                            theta_offset=float(cfg.data.theta_offset), vision=vision, labels=cfg.data.labels,
-                            pad_history=pad)
+    sample_args = dict(world_targets=targets, cot=cot_index.as_source() if cot_index else None,
+                       cot_enabled=bool(cfg.cot.enabled), theta_offset=float(cfg.data.theta_offset), vision=vision,
+                       labels=cfg.data.labels, pad_history=pad)
+    builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, **sample_args)
+    # validation samples also carry the agents' future boxes (the open-loop collision rate)
+    val_builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, future_boxes=True, **sample_args)
     balance: dict[str, Any] = {}
     keyframe_gain = float(cfg.data.get("keyframe_gain") or 0.0)
     weighted = bool(cfg.data.get("balance_standstill")) or keyframe_gain > 0
@@ -222,7 +224,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=cfg.data.batch_size,
                              val_fraction=cfg.data.val_fraction, num_workers=cfg.data.num_workers,
                              max_val_samples=cfg.data.max_val_samples,
-                             train_weights=train_weights if weighted else None)
+                             train_weights=train_weights if weighted else None, val_builder=val_builder)
     log.info("data: %d clips (%d rejected), %d train / %d val samples, %d dropped by CoT filtering",
              len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
 

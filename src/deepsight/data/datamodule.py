@@ -82,9 +82,11 @@ class DeepSightDataModule(L.LightningDataModule):
         num_workers: int = 0,
         max_val_samples: int | None = None,
         train_weights: Callable[[list[SampleKey]], Sequence[float]] | None = None,
+        val_builder: SampleBuilder | None = None,
     ):
         super().__init__()
         self.clips, self.builder, self.collate = list(clips), builder, collate
+        self.val_builder = val_builder or builder  # e.g. one that adds the future boxes open-loop metrics use
         self.batch_size, self.val_batch_size = batch_size, val_batch_size or batch_size
         self.num_workers = num_workers
         train_c, val_c = split_clips(self.clips, val_fraction)
@@ -111,6 +113,6 @@ class DeepSightDataModule(L.LightningDataModule):
                           persistent_workers=self.num_workers > 0, drop_last=len(self.train_keys) > self.batch_size)
 
     def val_dataloader(self) -> DataLoader:
-        return DataLoader(SampleDataset(self.val_keys, self.builder), batch_size=self.val_batch_size,
+        return DataLoader(SampleDataset(self.val_keys, self.val_builder), batch_size=self.val_batch_size,
                           shuffle=False, collate_fn=self.collate, num_workers=self.num_workers,
                           persistent_workers=self.num_workers > 0)

@@ -16,7 +16,8 @@ import torch
 
 from deepsight.conventions import STEP, WAYPOINTS, history_frames
 from deepsight.data.clips import Clip, ClipError
-from deepsight.geometry import to_ego
+from deepsight.geometry import box_corners, to_ego
+from deepsight.metrics.open_loop import OTHER, VEHICLE, WALKER, FutureBoxes
 
 LABELS = ("future", "expert_plan")
 
@@ -64,6 +65,10 @@ def index_samples(clips: Sequence[FrameSource], stride: int = 1, history: int = 
     return keys
 
 
+KINDS = {"vehicle": VEHICLE, "walker": WALKER}  # Bench2Drive classes; anything else counts as OTHER
+NOT_OBSTACLES = {"traffic_light", "traffic_sign"}  # boxes nothing drives into
+
+
 class SampleBuilder:
     """Builds the sample dict of docs/data_format.md for a (clip, frame) key.
 
@@ -77,6 +82,8 @@ class SampleBuilder:
     rather than the perturbed path. `pad_history`: history before the clip's first frame
     repeats it (`history_frames`); the past waypoints then sit at the origin.
     `with_targets=False` builds the model input only (the closed-loop agent).
+    `future_boxes`: samples also carry the other agents' boxes at each waypoint time
+    (`FutureBoxes`, for the open-loop collision rate; validation only).
     """
 
     def __init__(
@@ -93,10 +100,12 @@ class SampleBuilder:
         labels: str = "future",
         pad_history: bool = False,
         with_targets: bool = True,
+        future_boxes: bool = False,
     ):
         if labels not in LABELS:
             raise ValueError(f"data.labels={labels!r}: expected one of {LABELS}")
         self.labels, self.pad_history, self.with_targets = labels, pad_history, with_targets
+        self.with_future_boxes = future_boxes
         self.clips = list(clips)
         self.cameras = list(cameras)
         self.history_camera = history_camera
@@ -142,6 +151,8 @@ class SampleBuilder:
         }
         if self.with_targets:
             sample["waypoints"] = self._waypoints(clip, t, a, (x, y, yaw))  # [4, 2]
+        if self.with_targets and self.with_future_boxes:
+            sample["future_boxes"] = self.future_boxes(clip, t, a, (x, y, yaw))
         if self.load_images:
             sample["images"] = np.stack([clip.image(cam, t) for cam in self.cameras])  # [V, H, W, 3]
             sample["history"] = np.stack([clip.image(self.history_camera, f) for f in hist])  # [4, H, W, 3]
@@ -163,6 +174,27 @@ class SampleBuilder:
         except KeyError as e:
             raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: missing key {e}") from e
         return speed, self._waypoints(clip, t, a, self.pose(clip, t))
+
+    def future_boxes(self, clip: FrameSource, t: int, a: dict[str, Any],
+                     pose: tuple[float, float, float]) -> FutureBoxes:
+        """Every annotated agent but the ego (vehicles, walkers, static props) at t + 0.5 s
+        .. t + 2 s, as corners in the ego frame at t; the ego's size from its own box."""
+        try:
+            ego = a["bounding_boxes"][0]
+            size = (2 * float(ego["extent"][0]), 2 * float(ego["extent"][1]))
+            corners, kinds = [], []
+            for k in range(1, WAYPOINTS + 1):
+                fa = clip.anno(t + STEP * k)
+                boxes = [*fa["bounding_boxes"][1:], *(fa.get("static_props") or [])]
+                boxes = [b for b in boxes if b.get("class") not in NOT_OBSTACLES]
+                c = [box_corners(float(b["location"][0]), float(b["location"][1]), np.radians(float(b["rotation"][2])),
+                                 2 * float(b["extent"][0]), 2 * float(b["extent"][1])) for b in boxes]
+                corners.append(to_ego(np.array(c).reshape(-1, 2), *pose).reshape(-1, 4, 2))
+                kinds.append(np.array([KINDS.get(b.get("class"), OTHER) for b in boxes], dtype=np.int64))
+        except (KeyError, IndexError, TypeError) as e:
+            raise ClipError(f"{clip.path}/anno around frame {t:05d}: bounding_boxes lack {e} "
+                            "(the open-loop collision rate needs ego box first, location, rotation, extent)") from e
+        return FutureBoxes(tuple(corners), tuple(kinds), size)
 
     def _waypoints(self, clip: FrameSource, t: int, a: dict[str, Any], pose: tuple[float, float, float]) -> np.ndarray:
         if self.labels == "expert_plan":

@@ -3,11 +3,24 @@
 Per-timestep L2 is the primitive; the two nuScenes conventions differ only in how they
 summarise it (reference/bench2drive.md): ST-P3/VAD report the mean over the first 2N
 waypoints at N s (cumulative), UniAD the value at the timestep itself. Always say which.
+
+Collision rate: the ego box placed on each planned waypoint (heading along the plan)
+against the recorded boxes of the other agents at that future time, in the current ego
+frame. ST-P3/VAD: vehicles and pedestrians, the mean over the first 2N steps, steps where
+the ground-truth ego box itself collides left out. UniAD: vehicles only, the value at the
+step, over all samples. The ego box is the annotated ego's (Bench2Drive's boxes[0]),
+not nuScenes' 4.084 x 1.85 m.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from deepsight.geometry import box_corners, rects_overlap
+
+VEHICLE, WALKER, OTHER = 0, 1, 2  # agent classes of FutureBoxes.kinds
 
 
 def l2_errors(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -38,3 +51,52 @@ def manoeuvre_masks(gt: np.ndarray, speed: np.ndarray, dt: float = 0.5) -> dict[
     horizon = dt * gt.shape[1]
     return {"turn": np.abs(gt[:, -1, 1]) > 1.0,
             "brake": (speed > 2.0) & (gt[:, -1, 0] < 0.5 * speed * horizon)}
+
+
+@dataclass(frozen=True)
+class FutureBoxes:
+    """The other agents at each future waypoint time of one sample, in its current ego
+    frame: corners [K_t, 4, 2] and kinds [K_t] (VEHICLE / WALKER / OTHER) per step, and
+    the ego's own length and width."""
+
+    corners: tuple[np.ndarray, ...]
+    kinds: tuple[np.ndarray, ...]
+    ego_size: tuple[float, float]
+
+
+def ego_boxes(traj: np.ndarray, length: float, width: float) -> list[np.ndarray]:
+    """The ego box [4, 2] at each waypoint of traj [T, 2], heading along the segment that
+    reaches it (at rest: the previous heading; the start heads along +x)."""
+    out, prev, heading = [], np.zeros(2), 0.0
+    for p in np.asarray(traj, dtype=np.float64):
+        d = p - prev
+        if np.hypot(*d) > 1e-3:
+            heading = float(np.arctan2(d[1], d[0]))
+        out.append(box_corners(float(p[0]), float(p[1]), heading, length, width))
+        prev = p
+    return out
+
+
+def collision_steps(traj: np.ndarray, boxes: FutureBoxes, kinds: tuple[int, ...]) -> np.ndarray:
+    """[T] bool: does the ego box on waypoint t overlap an agent of `kinds` at step t."""
+    hits = []
+    for ego, corners, k in zip(ego_boxes(traj, *boxes.ego_size), boxes.corners, boxes.kinds, strict=True):
+        hits.append(any(rects_overlap(ego, c) for c, kind in zip(corners, k, strict=True) if int(kind) in kinds))
+    return np.array(hits, dtype=bool)
+
+
+def collision_rates(pred: np.ndarray, gt: np.ndarray, boxes: list[FutureBoxes], dt: float = 0.5) -> dict[str, float]:
+    """`col_<t>` (UniAD: vehicles, at step t, all samples) and `col_stp3_<t>` (ST-P3:
+    vehicles and walkers, mean over the first steps up to t, steps where the ground
+    truth collides left out), t = 0.5 s .. T * dt, in 0..1; `col_gt_steps` counts the
+    left-out steps. pred, gt [N, T, 2]."""
+    uniad = np.stack([collision_steps(p, b, (VEHICLE,)) for p, b in zip(pred, boxes, strict=True)])
+    stp3 = np.stack([collision_steps(p, b, (VEHICLE, WALKER)) for p, b in zip(pred, boxes, strict=True)])
+    gt_hit = np.stack([collision_steps(g, b, (VEHICLE, WALKER)) for g, b in zip(gt, boxes, strict=True)])
+    out: dict[str, float] = {"col_gt_steps": float(gt_hit.sum())}
+    for k in range(1, uniad.shape[1] + 1):
+        t = f"{k * dt:g}s"
+        out[f"col_{t}"] = float(uniad[:, k - 1].mean())
+        keep = ~gt_hit[:, :k]
+        out[f"col_stp3_{t}"] = float(stp3[:, :k][keep].mean()) if keep.any() else float("nan")
+    return out

@@ -71,7 +71,7 @@ class ModelBatch:
     waypoints: torch.Tensor | None = None  # [B, A, 2] float, ego frame metres
     clipped_waypoints: int = 0  # target waypoints outside the action grid (clipped)
     cot_truncated: int = 0  # CoT texts cut at max_cot_tokens
-    meta: list[dict[str, Any]] | None = None  # clip, frame per sample
+    meta: list[dict[str, Any]] | None = None  # clip, frame (and future_boxes on validation) per sample
 
     @property
     def batch_size(self) -> int:
@@ -275,7 +275,8 @@ class DeepSightProcessor:
             vision_tokens=[n * self.tokens_per_image for n in n_img],
             speed=torch.tensor([_scalar(s, "speed", f"sample {i}") for i, s in enumerate(samples)],
                                dtype=torch.float32),
-            meta=[{"clip": s.get("clip"), "frame": s.get("frame")} for s in samples],
+            meta=[{"clip": s.get("clip"), "frame": s.get("frame"),  # + what the metrics need, passed through
+                   **({"future_boxes": s["future_boxes"]} if "future_boxes" in s else {})} for s in samples],
         )
         if self.cfg.model.ego_embedding:
             batch.ego = torch.from_numpy(np.stack([q["ego"] for q in seqs]))

@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from deepsight.geometry import box_corners
+from deepsight.geometry import box_corners, rects_overlap
 from deepsight.metrics.bench2drive import INFRACTION_KEYS
 from deepsight.sim.scenarios.actors import Prop, Traffic, Walker
 from deepsight.sim.state import CAR, EMERGENCY, TRUCK, WALKER
@@ -52,18 +52,6 @@ EDGE_TYPE = "static.guardrail"  # what the road edge is called in messages (CARL
 
 def _at(p: np.ndarray) -> str:
     return f"(x={round(float(p[0]), 3)}, y={round(float(p[1]), 3)}, z=0.0)"
-
-
-def rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Separating-axis test of two rectangles given as [4, 2] corners."""
-    for poly in (a, b):
-        for k in range(2):
-            edge = poly[k + 1] - poly[k]
-            axis = np.array([-edge[1], edge[0]])
-            pa, pb = a @ axis, b @ axis
-            if pa.max() < pb.min() or pb.max() < pa.min():
-                return False
-    return True
 
 
 class InfractionMonitor:
