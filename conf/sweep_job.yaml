@@ -13,6 +13,12 @@ workers: 2           # closed-loop evaluation processes
 train_overrides: []  # added to every row's training, e.g. [trainer.max_steps=200] for a smoke sweep
 eval_overrides: []   # added to every evaluation
 bench_args: []       # a benchmark table's arguments (python -m deepsight.bench.<table> ...)
+# W&B: each row is a group (<table>-row<id>) holding its training runs (job type train,
+# through the training logger) and its closed-loop summaries (job type eval, logged here)
+wandb:
+  enabled: true
+  project: deepsight
+  mode: ${oc.env:WANDB_MODE,offline}  # offline | online | disabled
 
 hydra:
   job:

@@ -22,6 +22,7 @@ def smoke_sweep(tmp_path: Path) -> Path:
         "workers": 1,
         "train_overrides": [*TINY, *ENCODERS["none"], "logger=csv", "trainer.max_steps=2"],
         "eval_overrides": ["max_steps=12"],
+        "wandb": {"mode": "offline"},  # the eval runs of each row's W&B group (offline: files only)
         "table": {
             "name": "smoke", "paper_label": "tab:smoke", "caption": "A smoke sweep.", "seeds": [0],
             "describe": [{"key": "method", "label": "Method"}],
@@ -65,6 +66,8 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
     assert "cot_trigger_rate" in cl["agent"] and Path(cl["dir"]).resolve() == (base / "closed_loop" / "dev10").resolve()
     metrics = json.loads((base / "closed_loop" / "dev10" / "metrics.json").read_text())
     assert cl["driving_score"] == metrics["driving_score"]
+    wandb_runs = sorted((base / "closed_loop" / "dev10" / "wandb").glob("offline-run-*"))
+    assert len(wandb_runs) == 1, wandb_runs  # one eval run in the row's group, beside the training run
     ref = json.loads((runs / "reference" / "constant_speed" / "results.json").read_text())
     assert ref["reference"] is True and ref["closed_loop"]["dev10"]["routes_evaluated"] == 10
 
@@ -83,6 +86,7 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
     again = run_sweep(sweeps, tmp_path, sim_clips)  # a finished sweep: nothing trained or driven
     assert "evaluate: agent=" not in again, again[-2000:]
     assert (base / "results.json").stat().st_mtime_ns == stamp
+    assert sorted((base / "closed_loop" / "dev10" / "wandb").glob("offline-run-*")) == wandb_runs  # none logged
 
     # the same sweep with other sim settings: the stored figures are not reused under them,
     # and the folder driven with the old ones is not resumed (a clear refusal)

@@ -109,8 +109,9 @@ def is_current(entry: dict[str, Any] | None, identity: str) -> bool:
 
 
 def evaluate_into(record_path: Path, record: dict[str, Any], eval_cfg: DictConfig, eval_dir: Path,
-                  agent_name: str, routes: str) -> dict[str, Any]:
-    """Drive `routes` (if not current) and store the summary under closed_loop.<routes>."""
+                  agent_name: str, routes: str, on_driven: Any = None) -> dict[str, Any]:
+    """Drive `routes` (if not current) and store the summary under closed_loop.<routes>;
+    `on_driven(entry)` after a new summary (the W&B eval run)."""
     entry = record.get("closed_loop", {}).get(routes)
     identity = identity_hash(eval_cfg, agent_name)
     if is_current(entry, identity):
@@ -120,6 +121,8 @@ def evaluate_into(record_path: Path, record: dict[str, Any], eval_cfg: DictConfi
     record = json.loads(record_path.read_text()) if record_path.is_file() else record  # re-read: another job may write
     record.setdefault("closed_loop", {})[routes] = closed_loop_summary(eval_dir, identity)
     write_json_atomic(record_path, record)
+    if on_driven is not None:
+        on_driven(record["closed_loop"][routes])
     return record["closed_loop"][routes]
 
 
@@ -147,9 +150,32 @@ def shared_run(runs: Path, seed: int, want: str, name: str) -> Path | None:
     return None
 
 
+def wandb_group(spec: TableSpec, row: Row) -> str:
+    return f"{spec.name}-row{row.id}"
+
+
+def log_eval(cfg: DictConfig, spec: TableSpec, row: Row, routes: str, entry: dict[str, Any], out: Path) -> None:
+    """One W&B run of job type eval in the row's group: the closed-loop summary's numbers."""
+    if not cfg.wandb.enabled:
+        return
+    import wandb
+
+    scalars = {f"closed_loop/{routes}/{k}": v for k, v in entry.items() if isinstance(v, int | float)}
+    scalars.update({f"closed_loop/{routes}/ability/{k}": v for k, v in (entry.get("abilities") or {}).items()
+                    if isinstance(v, int | float)})
+    name = f"{row.run or row.reference}-seed{cfg.seed}-{routes}" if row.run else f"{row.reference}-{routes}"
+    run = wandb.init(project=cfg.wandb.project, group=wandb_group(spec, row), job_type="eval", name=name,
+                     tags=[spec.name, routes], mode=cfg.wandb.mode, dir=str(out), reinit="finish_previous",
+                     config={"table": spec.name, "row": row.id, "seed": int(cfg.seed), "routes": routes,
+                             "identity": entry.get("identity")})
+    run.log(scalars)
+    run.finish()
+
+
 def run_trained(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     runs = Path(cfg.paths.runs)
-    tcfg = compose("train", overrides=[*spec.run_overrides(row, int(cfg.seed)), *path_overrides(cfg)])
+    group = [f"logger.wandb.group={wandb_group(spec, row)}", f"logger.wandb.tags=[{spec.name}]"]  # neutral keys
+    tcfg = compose("train", overrides=[*spec.run_overrides(row, int(cfg.seed)), *path_overrides(cfg), *group])
     if tcfg.name != row.run:
         raise SweepError(f"conf/ablation/{row.run}.yaml sets name={tcfg.name!r}: a row's run must be named as its "
                          "ablation file (the reports look runs up by that name)")
@@ -167,7 +193,8 @@ def run_trained(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     for routes in cfg.routes:
         out = real / "closed_loop" / routes
         ecfg = eval_config(cfg, "deepsight", routes, out, [f"agent.run={real}", *cfg.eval_overrides])
-        entry = evaluate_into(record_path, record, ecfg, out, "deepsight", routes)
+        entry = evaluate_into(record_path, record, ecfg, out, "deepsight", routes,
+                              on_driven=lambda e, r=routes, o=out: log_eval(cfg, spec, row, r, e, o))
         record = json.loads(record_path.read_text())
         print(f"sweep: {row.run} seed {cfg.seed} on {routes}: DS {entry['driving_score']:.2f} "
               f"SR {entry['success_rate']:.1f} -> {record_path}")
@@ -185,7 +212,8 @@ def run_reference(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     ref_dir.mkdir(parents=True, exist_ok=True)
     for routes in cfg.routes:
         ecfg = eval_config(cfg, row.reference, routes, ref_dir / routes, list(cfg.eval_overrides))
-        entry = evaluate_into(record_path, record, ecfg, ref_dir / routes, row.reference, routes)
+        entry = evaluate_into(record_path, record, ecfg, ref_dir / routes, row.reference, routes,
+                              on_driven=lambda e, r=routes: log_eval(cfg, spec, row, r, e, ref_dir / r))
         record = json.loads(record_path.read_text())
         print(f"sweep: reference {row.reference} on {routes}: DS {entry['driving_score']:.2f} -> {record_path}")
 

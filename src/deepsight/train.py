@@ -241,7 +241,8 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     if cfg.logger.wandb.enabled:
         wandb_logger = WandbLogger(project=cfg.logger.wandb.project, name=f"{cfg.name}-seed{cfg.seed}",
                                    save_dir=str(run_dir), offline=cfg.logger.wandb.mode == "offline",
-                                   mode=cfg.logger.wandb.mode,
+                                   mode=cfg.logger.wandb.mode, group=cfg.logger.wandb.get("group"),
+                                   tags=list(cfg.logger.wandb.get("tags") or []), job_type="train",
                                    config=OmegaConf.to_container(cfg, resolve=True))
         loggers.append(wandb_logger)
     ckpt = ModelCheckpoint(dirpath=run_dir / "checkpoints", save_last=True, save_top_k=1,
