@@ -28,7 +28,8 @@ table:
   notes: |
     Choices where the paper is silent or the embedded world differs: every Dev10 row trains with
     adaptive CoT on (the training default; one rule for all Dev10 tables). The one-frame rows
-    predict the frame at t + 0 (conf/world: frames 1), not a future frame. The VAE rows generate
+    predict one future frame, t + 0.5 s (world.frames 1, world.start 0.5), as FSDrive does, not
+    the present frame. The VAE rows generate
     their codes autoregressively before the trajectory (FSDrive-style); the DINOv3 rows regress
     them from parallel queries. ID 4 is the configuration of `full`, `bev_view` and `lambda_1`:
     the sweep trains it once per seed and links the other names to it. Dev10 = the embedded

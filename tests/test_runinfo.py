@@ -30,6 +30,20 @@ def test_what_changes_the_result_changes_the_hash():
     assert config_hash(compose_train(["+ablation=lambda_2"])) != config_hash(base)
 
 
+def test_a_key_added_since_a_run_reads_as_its_old_value():
+    """A record from before `world.start` existed is the run a config with start 0 makes
+    (the behaviour then), not one with start 0.5; the world-less baseline gets no key."""
+    full = OmegaConf.to_container(compose_train(["+ablation=full"]), resolve=True)
+    old = {**full, "world": {k: v for k, v in full["world"].items() if k != "start"}}
+    assert config_diff(old, full) == [] and config_hash(old) == config_hash(full)
+    later = compose_train(["+ablation=full", "world.start=0.5", "world.frames=4"])
+    assert "world.start: 0.0 -> 0.5" in config_diff(old, later)
+    assert "start" not in run_config(compose_train(["+ablation=baseline"]))["world"]
+    # one-frame rows predict a future frame (t + 0.5 s), the five-frame rows t + 0 .. 2 s
+    assert compose_train(["+ablation=dino_one"]).world.start == 0.5 == compose_train(["+ablation=vae_one"]).world.start
+    assert compose_train(["+ablation=vae_five"]).world.start == 0.0
+
+
 def test_check_same_run_names_the_keys_and_allows_longer_resumes(tmp_path):
     cfg = compose_train(["+ablation=full"])
     record = {"config": OmegaConf.to_container(cfg, resolve=True), "data_fingerprint": "f1"}

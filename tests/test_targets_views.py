@@ -106,6 +106,10 @@ def test_views_return_the_configured_frames(tmp_path):
     clip = open_clip(write_clip(tmp_path, frames=30, seed=1))
     five, one = TargetViews(ViewConfig(frames=5)), TargetViews(ViewConfig(frames=1))
     assert five.cfg.offsets == (0, 5, 10, 15, 20) and one.cfg.offsets == (0,)
+    assert ViewConfig(frames=1, start=0.5).offsets == (5,) and ViewConfig(frames=2, start=1.5).offsets == (15, 20)
+    for bad in ({"frames": 5, "start": 0.5}, {"frames": 1, "start": 0.3}, {"frames": 1, "start": -0.5}):
+        with pytest.raises(ConfigError, match="world.start"):
+            ViewConfig(**bad)  # past the samples' 2 s future window, or not on the 0.5 s grid
     assert five.pairs(clip, 4) == [(4, -1), (9, 4), (14, 4), (19, 4), (24, 4)]
     imgs = five.load(clip, 4)
     assert imgs.shape == (5, 128, 128, 3) and imgs.dtype == np.uint8

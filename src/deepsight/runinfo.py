@@ -60,6 +60,28 @@ NEUTRAL_KEYS = ("name", "overwrite", "ckpt_path", "threads", "paths", "logger", 
 RESUME_MAY_CHANGE = ("trainer.max_steps",)
 
 
+# Keys added after runs were recorded, with the value that reproduces what those runs did
+# and the sibling that must be there for the key to apply: a record without the key is
+# read as if it had that value, so adding a key with a behaviour-preserving default does
+# not turn every earlier run into "another config". One line per added key.
+ADDED_KEYS: dict[str, tuple[Any, str]] = {
+    "world.start": (0.0, "frames"),  # 2026-12-17: target frames started at t + 0 before
+}
+
+
+def migrate(config: dict[str, Any]) -> dict[str, Any]:
+    """`config` (plain, copied) with every `ADDED_KEYS` key it lacks set to its old value."""
+    d = copy.deepcopy(config)
+    for dotted, (value, sibling) in ADDED_KEYS.items():
+        *parents, leaf = dotted.split(".")
+        node: Any = d
+        for k in parents:
+            node = node.get(k) if isinstance(node, dict) else None
+        if isinstance(node, dict) and sibling in node and leaf not in node:
+            node[leaf] = copy.deepcopy(value)
+    return d
+
+
 class RunConfigError(ValueError):
     """A run folder holds a run of another config; the message names the keys that differ."""
 
@@ -80,8 +102,8 @@ def _drop(d: dict[str, Any], dotted: str) -> None:
 def run_config(config: DictConfig | Mapping[str, Any], ignore: tuple[str, ...] = ()) -> dict[str, Any]:
     """The resolved config without `NEUTRAL_KEYS` (and `ignore`), path values written
     relative to the `paths` group (`${paths.cache}/targets`), so moving the data or the runs
-    elsewhere does not change what the run is."""
-    d = _plain(config)
+    elsewhere does not change what the run is; keys added since (`ADDED_KEYS`) filled in."""
+    d = migrate(_plain(config))
     paths = {k: str(v) for k, v in (d.get("paths") or {}).items() if isinstance(v, str) and v}
     for key in (*NEUTRAL_KEYS, *ignore):
         _drop(d, key)

@@ -145,7 +145,8 @@ def shared_run(runs: Path, seed: int, want: str, name: str) -> Path | None:
             rec = json.loads(f.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise SweepError(f"{f}: unreadable run record ({e}); fix or remove it") from e
-        if rec.get("config_hash") == want and rec.get("status") == "finished":
+        # the hash of the recorded config as it reads today (keys added since filled in), not the stored one
+        if rec.get("status") == "finished" and config_hash(rec.get("config") or {}, rec.get("data_fingerprint")) == want:
             return f.parent
     return None
 

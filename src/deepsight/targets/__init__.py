@@ -1,7 +1,8 @@
 """World targets: what DeepSight's world queries learn to predict (paper Sec. 3.2, Eq. 2-3).
 
-For a sample at frame t: the frames t + 0, 0.5, .. 2.0 s (`world.frames`), BEV renders warped
-into the ego frame at t (or front-camera frames), encoded by a frozen encoder:
+For a sample at frame t: the frames t + start, t + start + 0.5 s, .. (`world.start`,
+`world.frames`; t + 0 .. 2.0 s by default), BEV renders warped into the ego frame at t
+(or front-camera frames), encoded by a frozen encoder:
 - `world=dinov3`: DINOv3 features float [F, T, D] (T = CLS + patches; registers dropped);
 - `world=vae`: VQ-VAE codebook indices long [F, T] (the FSDrive-style baseline);
 - `world=none`: no targets.

@@ -21,7 +21,7 @@ from deepsight.targets.views import ViewConfig
 from deepsight.targets.vqvae import VQVAEConfig
 
 MODES = {"features": ("dinov3", DinoV3EncoderConfig), "codes": ("vqvae", VQVAEConfig)}
-VIEW_KEYS = ("frames", "view", "source", "bev", "fill")
+VIEW_KEYS = ("frames", "start", "view", "source", "bev", "fill")
 
 
 @dataclass(frozen=True)

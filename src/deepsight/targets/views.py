@@ -50,7 +50,8 @@ class BevOverride:
 class ViewConfig:
     """Mirrors the view keys of conf/world/*.yaml (`theta_offset` comes from conf/data)."""
 
-    frames: int = 5  # 1..5 target frames at t + 0, 0.5, .. 2.0 s
+    frames: int = 5  # 1..5 target frames, 0.5 s apart from `start`
+    start: float = 0.0  # s after t of the first target frame (one-frame rows: 0.5, a future frame as FSDrive)
     view: str = "bev"  # bev | front
     source: str = "rgb_top_down"  # bev only: rgb_top_down | bev_semantic (colourised)
     bev: BevOverride = field(default_factory=BevOverride)
@@ -60,6 +61,10 @@ class ViewConfig:
     def __post_init__(self) -> None:
         if not 1 <= int(self.frames) <= 5:
             raise ConfigError(f"world.frames={self.frames}: must be 1..5 (paper: 1 or 5)")
+        k = float(self.start) / 0.5
+        if k != round(k) or k < 0 or round(k) + int(self.frames) > 5:
+            raise ConfigError(f"world.start={self.start}: must be a multiple of 0.5 s with the last of the "
+                              f"{self.frames} frame(s) at most 2.0 s after t (the samples' future window)")
         if self.view not in VIEWS:
             raise ConfigError(f"world.view={self.view!r}: must be one of {VIEWS}")
         if self.view == "bev" and self.source not in SOURCES:
@@ -69,7 +74,9 @@ class ViewConfig:
 
     @property
     def offsets(self) -> tuple[int, ...]:
-        return tuple(STEP * k for k in range(int(self.frames)))
+        """Frames after t of each target frame (10 Hz): start, start + 0.5 s, ..."""
+        first = round(float(self.start) / 0.5)
+        return tuple(STEP * (first + k) for k in range(int(self.frames)))
 
     @property
     def camera(self) -> str:
