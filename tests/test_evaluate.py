@@ -67,6 +67,21 @@ def test_resume_skips_finished_routes(runs: dict, capsys) -> None:
     assert m.driving_score == runs["expert"].driving_score
 
 
+def test_a_route_driven_by_another_agent_is_not_resumed(tmp_path: Path) -> None:
+    """Each finished route records what drove it (driven_by.json); resuming it under another
+    identity is refused, naming the file, even where the folder's evaluate.json is gone."""
+    d = tmp_path / "cs"
+    evaluate_agent(ConstantSpeedAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15, identity="aaaaaaaaaaaa")
+    files = sorted(d.glob("metric/*/driven_by.json"))
+    assert len(files) == 2 and json.loads(files[0].read_text()) == {"identity": "aaaaaaaaaaaa"}
+    m = evaluate_agent(ConstantSpeedAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15,
+                       identity="aaaaaaaaaaaa")  # the same driver resumes: nothing to drive
+    assert m.routes_evaluated == 2
+    with pytest.raises(EvaluationError, match=r"2 finished route\(s\) .* driven by something else") as e:
+        evaluate_agent(ExpertAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15, identity="bbbbbbbbbbbb")
+    assert "driven_by.json" in str(e.value)
+
+
 def test_a_failing_agent_is_reported_not_dropped(tmp_path: Path, capsys) -> None:
     class BrokenOnRoute1(ConstantSpeedAgent):
         def reset(self, route, geometry):

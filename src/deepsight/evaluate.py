@@ -45,6 +45,7 @@ from typing import Any
 from tqdm import tqdm
 
 from deepsight.atomic import write_json_atomic, write_text_atomic
+from deepsight.cache import stable_hash
 from deepsight.metrics.bench2drive import (
     Bench2DriveMetrics,
     Results,
@@ -122,15 +123,21 @@ def write_jsonl(path: Path, rows: list[dict]) -> None:
     write_text_atomic(path, "".join(json.dumps(r, separators=(",", ":")) + "\n" for r in rows))
 
 
+DRIVEN_BY = "driven_by.json"  # per route, beside trace.jsonl: the identity hash of what drove it
+
+
 def run_route(agent: Agent, route: RouteSpec, world: World, out_dir: str | Path,
-              max_steps: int | None = None) -> RouteRun:
+              max_steps: int | None = None, identity: str | None = None) -> RouteRun:
     """`drive`, then write the route's files under `out_dir`: trace.jsonl, the agent's
-    predictions.jsonl and agent.json (agents with `finish()`), metric_info and, last,
-    the result (its presence marks the route finished)."""
+    predictions.jsonl and agent.json (agents with `finish()`), driven_by.json (`identity`,
+    the hash of `evaluation_identity`), metric_info and, last, the result (its presence
+    marks the route finished)."""
     t0 = time.perf_counter()
     record, steps, trace = drive(agent, route, world, max_steps)
     write_jsonl(trace_path(out_dir, route), trace)
     write_json_atomic(trace_path(out_dir, route).with_name("route.json"), asdict(route))
+    if identity is not None:
+        write_json_atomic(trace_path(out_dir, route).with_name(DRIVEN_BY), {"identity": identity})
     stats = None
     finish = getattr(agent, "finish", None)
     if callable(finish):  # a model agent: its per-replan log and counters
@@ -148,10 +155,11 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(factory: Callable[[], Agent] | None, world_cfg: WorldConfig, sensors_cfg: dict | None,
-                 out_dir: str, max_steps: int | None) -> None:
+                 out_dir: str, max_steps: int | None, identity: str | None = None) -> None:
     if factory is not None:
         _WORKER["factory"] = factory
-    _WORKER.update(world_cfg=world_cfg, sensors_cfg=sensors_cfg, out_dir=out_dir, max_steps=max_steps)
+    _WORKER.update(world_cfg=world_cfg, sensors_cfg=sensors_cfg, out_dir=out_dir, max_steps=max_steps,
+                   identity=identity)
 
 
 def _make_world(agent: Agent) -> World:
@@ -168,16 +176,30 @@ def _run_one(route: RouteSpec) -> RouteRun:
         if "agent" not in _WORKER:  # once per worker process: a model agent loads its run once
             _WORKER["agent"] = _WORKER["factory"]()
         agent = _WORKER["agent"]
-        return run_route(agent, route, _make_world(agent), _WORKER["out_dir"], _WORKER["max_steps"])
+        return run_route(agent, route, _make_world(agent), _WORKER["out_dir"], _WORKER["max_steps"],
+                         _WORKER.get("identity"))
     except Exception as e:  # reported per route by the parent, never dropped
         return RouteRun(route, error=f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}")
 
 
-def pending_routes(routes: list[RouteSpec], out_dir: str | Path) -> tuple[list[RouteSpec], list[RouteSpec]]:
-    """(routes still to run, routes whose result file already exists)."""
-    todo, done = [], []
+def pending_routes(routes: list[RouteSpec], out_dir: str | Path,
+                   identity: str | None = None) -> tuple[list[RouteSpec], list[RouteSpec]]:
+    """(routes still to run, routes whose result file already exists). With `identity`, a
+    finished route that records another driver (driven_by.json) is refused, naming it; a
+    route without the file (written before it existed) is taken on the folder's evaluate.json."""
+    todo, done, other = [], [], []
     for r in routes:
-        (done if result_path(out_dir, r).is_file() else todo).append(r)
+        if not result_path(out_dir, r).is_file():
+            todo.append(r)
+            continue
+        done.append(r)
+        f = trace_path(out_dir, r).with_name(DRIVEN_BY)
+        if identity is not None and f.is_file() and json.loads(f.read_text()).get("identity") != identity:
+            other.append(f)
+    if other:
+        raise EvaluationError(f"{len(other)} finished route(s) in {out_dir} were driven by something else than this "
+                              f"evaluation ({', '.join(str(f) for f in other[:3])}{' ...' if len(other) > 3 else ''}); "
+                              "resuming would mix results: give another out=DIR (or remove them)")
     return todo, done
 
 
@@ -191,6 +213,7 @@ def evaluate_agent(
     max_steps: int | None = None,
     progress: bool = True,
     title: str = "",
+    identity: str | None = None,
 ) -> Bench2DriveMetrics:
     """Run `agent_factory()` closed-loop over `routes` and score them (see module doc).
 
@@ -205,7 +228,7 @@ def evaluate_agent(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     world_cfg = world_cfg or WorldConfig()
-    todo, done = pending_routes(routes, out)
+    todo, done = pending_routes(routes, out, identity)
     if done:
         print(f"evaluate: {len(done)} of {len(routes)} routes already have results in {out / 'results'}: "
               f"skipped ({', '.join(route_id(r) for r in done[:8])}{' ...' if len(done) > 8 else ''})")
@@ -214,7 +237,7 @@ def evaluate_agent(
         bar = tqdm(total=len(todo), desc="routes", unit="route", disable=not progress, file=sys.stderr)
         if workers <= 1 or len(todo) == 1:
             _WORKER.clear()
-            _init_worker(agent_factory, world_cfg, sensors_cfg, str(out), max_steps)
+            _init_worker(agent_factory, world_cfg, sensors_cfg, str(out), max_steps, identity)
             for r in todo:
                 runs.append(_run_one(r))
                 bar.update(1)
@@ -224,9 +247,9 @@ def evaluate_agent(
             _WORKER.clear()
             if method == "fork":
                 _WORKER["factory"] = agent_factory  # inherited: any callable works
-                init_args = (None, world_cfg, sensors_cfg, str(out), max_steps)
+                init_args = (None, world_cfg, sensors_cfg, str(out), max_steps, identity)
             else:
-                init_args = (agent_factory, world_cfg, sensors_cfg, str(out), max_steps)
+                init_args = (agent_factory, world_cfg, sensors_cfg, str(out), max_steps, identity)
             with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
                                      initializer=_init_worker, initargs=init_args) as pool:
                 futures = [pool.submit(_run_one, r) for r in todo]
@@ -403,6 +426,11 @@ def evaluation_identity(cfg: Any, agent_name: str, routes: list[RouteSpec] | Non
             "max_steps": cfg.max_steps, "checkpoint": checkpoint_stamp(cfg.agent)}
 
 
+def identity_hash(identity: dict) -> str:
+    """12 hex digits of an `evaluation_identity` (route records and sweep entries keep it)."""
+    return stable_hash(identity, 12)
+
+
 def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str) -> Bench2DriveMetrics:
     """Evaluate a composed conf/evaluate.yaml config into `out` (the CLI and the sweep
     job, `deepsight.sweep`, both come here): refuse a folder driven by anything else,
@@ -415,11 +443,13 @@ def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str)
     world_cfg = WorldConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True), where="conf/sim")
     sensors_cfg = OmegaConf.to_container(cfg.sensors, resolve=True) if cfg.get("sensors") is not None else None
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")
-    check_identity(out, evaluation_identity(cfg, agent_name, routes))
+    identity = evaluation_identity(cfg, agent_name, routes)
+    check_identity(out, identity)
     t0 = time.perf_counter()
     metrics = evaluate_agent(agent_factory_from_config(cfg.agent), routes, out, workers=int(cfg.workers),
                              world_cfg=world_cfg, sensors_cfg=sensors_cfg, max_steps=cfg.max_steps,
-                             title=f"Bench2Drive metrics: agent={agent_name} routes={routes_name}")
+                             title=f"Bench2Drive metrics: agent={agent_name} routes={routes_name}",
+                             identity=identity_hash(identity))
     print(f"evaluate: {len(routes)} routes in {time.perf_counter() - t0:.1f} s wall -> {out}")
     if cfg.video != "none":
         from deepsight.sim.replay import render_videos

@@ -44,8 +44,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import deepsight.schemas  # noqa: F401  (registers the training config's schemas)
 from deepsight.atomic import write_json_atomic
-from deepsight.cache import stable_hash
-from deepsight.evaluate import evaluation_identity, run_evaluation
+from deepsight.evaluate import evaluation_identity, identity_hash, run_evaluation
 from deepsight.reports.collect import bench_record
 from deepsight.reports.spec import ReportSpecError, Row, TableSpec, parse_spec
 from deepsight.runinfo import config_hash
@@ -83,10 +82,6 @@ def find_row(spec: TableSpec, row_id: Any) -> Row:
     return spec.row(str(row_id))
 
 
-def identity_hash(eval_cfg: DictConfig, agent_name: str) -> str:
-    return stable_hash(evaluation_identity(eval_cfg, agent_name), 12)
-
-
 def closed_loop_summary(eval_dir: Path, identity: str) -> dict[str, Any]:
     """What results.json keeps of an evaluation: the headline figures, the model agent's
     CoT rate and latency, where the routes are, and what drove them (`identity`: the hash
@@ -113,7 +108,7 @@ def evaluate_into(record_path: Path, record: dict[str, Any], eval_cfg: DictConfi
     """Drive `routes` (if not current) and store the summary under closed_loop.<routes>;
     `on_driven(entry)` after a new summary (the W&B eval run)."""
     entry = record.get("closed_loop", {}).get(routes)
-    identity = identity_hash(eval_cfg, agent_name)
+    identity = identity_hash(evaluation_identity(eval_cfg, agent_name))
     if is_current(entry, identity):
         log.info("%s: closed_loop.%s is complete for this agent and checkpoint: not driven again", record_path, routes)
         return entry
