@@ -217,3 +217,25 @@ def _at_frame(obs, frame):
     import dataclasses
 
     return dataclasses.replace(obs, frame=frame)
+
+
+def test_manoeuvre_table_scores_the_runs_own_plans_against_its_labels(trained, sim_clips):
+    """deepsight.drive.manoeuvres: per source, split and category, real plans of the run."""
+    from deepsight.data.label_stats import label_masks
+    from deepsight.drive.manoeuvres import COLUMNS, manoeuvre_table
+
+    with one_thread():
+        table = manoeuvre_table(trained, sim_clips, per_group=3, progress=False)
+    assert list(table.columns) == COLUMNS and not table.empty
+    assert set(table.split) <= {"train", "val"}  # the run's own clips: split as its training split them
+    assert set(table.source) == {"clean"} and set(table.category) <= {"brake", "hard_brake", "turn", "pull_away"}
+    assert (table.samples <= 3).all() and table["reproduced_%"].between(0, 100).all()
+    # the labels of every counted sample are in their category (the plans are scored by the same rule)
+    clips = find_clips(sim_clips).clips
+    b = SampleBuilder(clips, cameras=(), load_images=False, labels="expert_plan", pad_history=True)
+    keys = index_samples(clips, 5, history=0)
+    speed = np.array([b.motion(k)[0] for k in keys])
+    wp = np.stack([b.motion(k)[1] for k in keys])
+    counts = {c: int(m.sum()) for c, m in label_masks(speed, wp).items()}
+    for cat, n in table.groupby("category").samples.sum().items():
+        assert n <= counts[cat]

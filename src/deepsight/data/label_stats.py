@@ -38,17 +38,20 @@ def clip_source(clip: Clip) -> str:
     return "dart" if (clip.meta.get("noise") or {}).get("enabled") else "clean"
 
 
-def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, int]:
-    """The module docstring's counts from speeds [N] and labels [N, T, 2]."""
+def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, np.ndarray]:
+    """The module docstring's categories as boolean masks [N], from speeds [N] and
+    labels (or plans) [N, T, 2]; `moving` and `rest` are the bases of the shares."""
     speed, wp = np.asarray(speed, float), np.asarray(waypoints, float).reshape(len(speed), -1, 2)
     cv_end = speed * dt * wp.shape[1]
     end_x, end_y = wp[:, -1, 0], wp[:, -1, 1]
     moving, rest = speed >= MOVING, speed < REST
-    return {"samples": len(speed), "moving": int(moving.sum()),
-            "brake": int((moving & (end_x < 0.8 * cv_end)).sum()),
-            "hard_brake": int((moving & (end_x < 0.5 * cv_end)).sum()),
-            "turn": int((moving & (np.abs(end_y) > 1.0)).sum()),
-            "rest": int(rest.sum()), "pull_away": int((rest & (end_x > 2.0)).sum())}
+    return {"moving": moving, "brake": moving & (end_x < 0.8 * cv_end), "hard_brake": moving & (end_x < 0.5 * cv_end),
+            "turn": moving & (np.abs(end_y) > 1.0), "rest": rest, "pull_away": rest & (end_x > 2.0)}
+
+
+def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, int]:
+    """The module docstring's counts from speeds [N] and labels [N, T, 2]."""
+    return {"samples": len(speed), **{k: int(m.sum()) for k, m in label_masks(speed, waypoints, dt).items()}}
 
 
 def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int = 5,

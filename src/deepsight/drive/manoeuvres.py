@@ -1,0 +1,118 @@
+"""What a trained run reproduces of what its labels teach, open loop: on the samples whose
+label brakes, brakes hard, turns or pulls away (`deepsight.data.label_stats`' categories),
+does the run's own plan do the same? Per clip source (clean, DART, DAgger) and per the
+run's split (train / val, as its training split the clips; `other` for clips it never saw).
+
+    python -m deepsight.drive.manoeuvres RUN [CLIPS] [--per-group 40] [--csv FILE]
+
+A plan reproduces a label's category when it falls in the same category by the same
+thresholds (a turn: to the same side). `plan/cv` and `label/cv` are the mean 2 s endpoints
+as a fraction of constant velocity's: a plan at 1.00 where the label brakes to 0.5 keeps
+driving. This separates "never learned it" (train split) from "does not generalise" (val,
+other), which closed-loop scores cannot. Up to --per-group samples per (source, split,
+category), evenly spread; each is a real forward pass through the run (the sample built
+by the training code, images and all).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm import tqdm
+
+from deepsight.data.balance import motions
+from deepsight.data.clips import find_clips
+from deepsight.data.datamodule import split_clips
+from deepsight.data.label_stats import clip_source, label_masks
+from deepsight.data.samples import SampleBuilder, index_samples
+from deepsight.model.run import load_run
+
+CATEGORIES = ("brake", "hard_brake", "turn", "pull_away")
+COLUMNS = ["source", "split", "category", "samples", "reproduced_%", "label/cv", "plan/cv"]
+
+
+def _splits(clips: list, results: dict, root: Path) -> list[str]:
+    """train | val per clip as the run's training split them (same folder and clips), else other."""
+    cfg = (results.get("config") or {}).get("data") or {}
+    same = Path(str(cfg.get("clips", ""))).resolve() == root.resolve() and \
+        results.get("data", {}).get("clips") == len(clips)
+    if not same or "val_fraction" not in cfg:
+        return ["other"] * len(clips)
+    _, val = split_clips(clips, float(cfg["val_fraction"]))
+    return ["val" if i in set(val) else "train" for i in range(len(clips))]
+
+
+def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_group: int = 40,
+                    progress: bool = True) -> pd.DataFrame:
+    """One row per (source, split, category) with the module docstring's columns."""
+    loaded = load_run(run)
+    inp = loaded.inputs
+    data_cfg = (loaded.results.get("config") or {}).get("data") or {}
+    root = Path(clips_root or data_cfg.get("clips") or "data/clips/embedded")
+    clips = find_clips(root).clips
+    if not clips:
+        raise ValueError(f"{root}: no readable clip")
+    labels = str(data_cfg.get("labels", "expert_plan"))
+    motion = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
+    builder = SampleBuilder(clips, list(inp["cameras"]), str(inp["history_camera"]), labels=labels,
+                            theta_offset=float(inp.get("theta_offset", 0.0)), pad_history=True)
+    keys = index_samples(clips, 5, history=0)
+    speed, wp = motions(motion, keys, progress=progress)
+    masks = label_masks(speed, wp)
+    split = _splits(clips, loaded.results, root)
+    group = np.array([f"{clip_source(clips[k.clip])}\t{split[k.clip]}" for k in keys])
+    rows, jobs = [], []
+    for g in sorted(set(group)):
+        for cat in CATEGORIES:
+            idx = np.flatnonzero((group == g) & masks[cat])
+            if len(idx):
+                jobs.append((g, cat, idx[np.linspace(0, len(idx) - 1, min(per_group, len(idx))).astype(int)]))
+    bar = tqdm(total=sum(len(j[2]) for j in jobs), desc="plans", unit="sample", disable=not progress)
+    for g, cat, idx in jobs:
+        plans = []
+        for i in idx:
+            batch = loaded.processor([builder(keys[i])], targets=False)
+            with torch.no_grad():
+                plans.append(np.asarray(loaded.model.predict(batch)[0].waypoints, float))
+            bar.update(1)
+        plan = np.stack(plans)
+        got = label_masks(speed[idx], plan)[cat]
+        if cat == "turn":  # the same side, not any side
+            got &= np.sign(plan[:, -1, 1]) == np.sign(wp[idx, -1, 1])
+        cv = np.maximum(speed[idx] * 0.5 * wp.shape[1], 1e-6)
+        source, sp = g.split("\t")
+        rows.append({"source": source, "split": sp, "category": cat, "samples": len(idx),
+                     "reproduced_%": round(100 * float(got.mean()), 1),
+                     "label/cv": round(float((wp[idx, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None,
+                     "plan/cv": round(float((plan[:, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None})
+    bar.close()
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m deepsight.drive.manoeuvres", description=__doc__.split("\n\n")[0])
+    p.add_argument("run", help="a run folder or .ckpt (deepsight.model.load_run)")
+    p.add_argument("clips", nargs="?", default=None, help="a clips folder (default: the run's data.clips)")
+    p.add_argument("--per-group", type=int, default=40, help="samples per (source, split, category)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--csv", type=Path, default=None, help="also write the table here")
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    table = manoeuvre_table(a.run, a.clips, a.per_group)
+    with pd.option_context("display.width", 200, "display.max_rows", 500):
+        print(table.to_string(index=False))
+    if a.csv:
+        from deepsight.atomic import write_text_atomic
+
+        write_text_atomic(a.csv, table.to_csv(index=False))
+        print(f"wrote {a.csv}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
