@@ -93,17 +93,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{a.clips}: no readable clip ({len(scan.rejected)} rejected)")
         return 1
     table = label_table(scan.clips, a.labels, a.stride)
+    show(table, a.csv, "", summarise(table).to_string(), f"{len(scan.clips)} clips read, {len(scan.rejected)} rejected")
+    return 0
+
+
+def show(table: pd.DataFrame, csv: Path | None, *after: str) -> None:
+    """Print the table in full (and the lines `after`), and write it to `csv` if given."""
     with pd.option_context("display.width", 200, "display.max_rows", 500):
         print(table.to_string(index=False))
-        print()
-        print(summarise(table).to_string())
-    print(f"{len(scan.clips)} clips read, {len(scan.rejected)} rejected")
-    if a.csv:
+    for line in after:
+        print(line)
+    if csv:
         from deepsight.atomic import write_text_atomic
 
-        write_text_atomic(a.csv, table.to_csv(index=False))
-        print(f"wrote {a.csv}")
-    return 0
+        write_text_atomic(csv, table.to_csv(index=False))
+        print(f"wrote {csv}")
 
 
 if __name__ == "__main__":

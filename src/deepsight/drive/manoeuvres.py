@@ -28,7 +28,7 @@ from tqdm import tqdm
 from deepsight.data.balance import motions
 from deepsight.data.clips import find_clips
 from deepsight.data.datamodule import split_clips
-from deepsight.data.label_stats import clip_source, label_masks
+from deepsight.data.label_stats import clip_source, label_masks, show
 from deepsight.data.samples import SampleBuilder, index_samples
 from deepsight.model.run import load_run
 
@@ -103,14 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--csv", type=Path, default=None, help="also write the table here")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    table = manoeuvre_table(a.run, a.clips, a.per_group)
-    with pd.option_context("display.width", 200, "display.max_rows", 500):
-        print(table.to_string(index=False))
-    if a.csv:
-        from deepsight.atomic import write_text_atomic
-
-        write_text_atomic(a.csv, table.to_csv(index=False))
-        print(f"wrote {a.csv}")
+    show(manoeuvre_table(a.run, a.clips, a.per_group), a.csv)
     return 0
 
 
