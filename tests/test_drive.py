@@ -239,3 +239,20 @@ def test_manoeuvre_table_scores_the_runs_own_plans_against_its_labels(trained, s
     counts = {c: int(m.sum()) for c, m in label_masks(speed, wp).items()}
     for cat, n in table.groupby("category").samples.sum().items():
         assert n <= counts[cat]
+
+
+def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_path):
+    """deepsight.drive.vision_probe: labels from the annotations, the run's own tokens, a
+    held-out clip; with two clips one is held out (k % 5 == 0) and the other fitted."""
+    from deepsight.drive.vision_probe import agent_ahead, balanced_accuracy, probe
+
+    assert balanced_accuracy(np.array([1.0, -1.0, 2.0]), np.array([True, False, False])) == 0.75
+    assert np.isnan(balanced_accuracy(np.array([1.0]), np.array([True])))
+    clip = find_clips(sim_clips).clips[0]
+    assert isinstance(agent_ahead(clip, 0, 15.0), bool)
+    with one_thread():
+        r = probe(trained, sim_clips, cache_dir=tmp_path / "vision", progress=False)
+    assert r["clips"] == 2 and r["train_samples"] > 0 and r["test_samples"] > 0
+    assert 0.0 <= r["positive_share"] <= 1.0
+    for k in ("train_balanced_accuracy", "test_balanced_accuracy"):  # nan when a split holds one class only
+        assert np.isnan(r[k]) or 0.0 <= r[k] <= 1.0
