@@ -160,6 +160,8 @@ def _value(record: dict[str, Any], column: Column, path: Path, row: Row) -> tupl
             return None, f"no {source_text(src)}", f"{path} has no key {part!r} (source {column.source_text})"
         node = node[part]
     if isinstance(node, bool) or not isinstance(node, int | float) or not math.isfinite(node):
+        if node is None:  # the record says the figure does not apply (e.g. +CoT % of a row without CoT)
+            return None, "n/a", f"{path}: {source_text(src)} is null (no such figure for this row)"
         return None, "not a number", f"{path}: {source_text(src)} = {node!r}"
     return float(node), "", ""
 
