@@ -80,6 +80,10 @@ def test_a_route_driven_by_another_agent_is_not_resumed(tmp_path: Path) -> None:
     with pytest.raises(EvaluationError, match=r"2 finished route\(s\) .* driven by something else") as e:
         evaluate_agent(ExpertAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15, identity="bbbbbbbbbbbb")
     assert "driven_by.json" in str(e.value)
+    files[0].write_text("{not json")  # a damaged record is named, not skipped or taken as a match
+    with pytest.raises(EvaluationError, match="driven_by.json: unreadable"):
+        evaluate_agent(ConstantSpeedAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15,
+                       identity="aaaaaaaaaaaa")
 
 
 def test_a_failing_agent_is_reported_not_dropped(tmp_path: Path, capsys) -> None:

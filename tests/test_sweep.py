@@ -11,6 +11,7 @@ from pathlib import Path
 
 import yaml
 
+from deepsight.evaluate import identity_hash
 from tests.conftest import ROOT
 from tests.test_train import ENCODERS, TINY
 
@@ -62,7 +63,7 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
     rec = json.loads((base / "results.json").read_text())
     cl = rec["closed_loop"]["dev10"]
     assert cl["routes_evaluated"] == cl["routes_expected"] == 10
-    assert 0.0 <= cl["driving_score"] <= 100.0 and len(cl["identity"]) == 12
+    assert 0.0 <= cl["driving_score"] <= 100.0 and cl["identity"] == identity_hash(json.loads((base / "closed_loop" / "dev10" / "evaluate.json").read_text()))
     assert "cot_trigger_rate" in cl["agent"] and Path(cl["dir"]).resolve() == (base / "closed_loop" / "dev10").resolve()
     metrics = json.loads((base / "closed_loop" / "dev10" / "metrics.json").read_text())
     assert cl["driving_score"] == metrics["driving_score"]

@@ -194,8 +194,14 @@ def pending_routes(routes: list[RouteSpec], out_dir: str | Path,
             continue
         done.append(r)
         f = trace_path(out_dir, r).with_name(DRIVEN_BY)
-        if identity is not None and f.is_file() and json.loads(f.read_text()).get("identity") != identity:
-            other.append(f)
+        if identity is not None and f.is_file():
+            try:
+                recorded = json.loads(f.read_text()).get("identity")
+            except (OSError, ValueError, AttributeError) as e:
+                raise EvaluationError(f"{f}: unreadable ({e}); who drove this route is unknown: give another "
+                                      "out=DIR (or remove the route's files)") from e
+            if recorded != identity:
+                other.append(f)
     if other:
         raise EvaluationError(f"{len(other)} finished route(s) in {out_dir} were driven by something else than this "
                               f"evaluation ({', '.join(str(f) for f in other[:3])}{' ...' if len(other) > 3 else ''}); "

@@ -227,7 +227,11 @@ def run_bench(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
         return
     path = bench_record(Path(cfg.paths.runs), spec)
     args = list(spec.bench_args)
-    if path.is_file() and json.loads(path.read_text()).get("argv") == args:
+    try:
+        before = json.loads(path.read_text()) if path.is_file() else {}
+    except ValueError as e:
+        raise SweepError(f"{path}: unreadable benchmark record ({e}); fix or remove it") from e
+    if before.get("argv") == args:
         print(f"sweep: {path} was measured with these arguments: not measured again")
         return
     try:

@@ -43,8 +43,8 @@ def _splits(clips: list, results: dict, root: Path) -> list[str]:
         results.get("data", {}).get("clips") == len(clips)
     if not same or "val_fraction" not in cfg:
         return ["other"] * len(clips)
-    _, val = split_clips(clips, float(cfg["val_fraction"]))
-    return ["val" if i in set(val) else "train" for i in range(len(clips))]
+    val = set(split_clips(clips, float(cfg["val_fraction"]))[1])
+    return ["val" if i in val else "train" for i in range(len(clips))]
 
 
 def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_group: int = 40,
