@@ -130,9 +130,13 @@ def test_every_sweep_file_composes_and_its_grid_matches_its_table():
 
 def test_the_latency_table_is_measured_once_and_reported(tmp_path, capsys):
     """Bench rows: the first row's job runs deepsight.bench.latency into runs/bench/latency,
-    the other rows' jobs measure nothing, and the report reads each row from that record."""
+    the other rows' jobs measure nothing, the record is measured again when the evaluation
+    it takes its CoT rate from changes, and the report reads each row from that record."""
     runs = tmp_path / "runs"
-    args = "bench_args=[--repeats,'1',--warmup,'0',--threads,'1',--cot-rate,'0.25']"
+    evaluation = tmp_path / "eval"
+    evaluation.mkdir()
+    (evaluation / "metrics.json").write_text(json.dumps({"agent": {"cot_trigger_rate": 0.25}}))
+    args = f"bench_args=[--repeats,'1',--warmup,'0',--threads,'1',--eval-dir,'{evaluation}']"
 
     def job(row: str) -> str:
         done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "--config-dir", str(ROOT / "sweeps"),
@@ -143,9 +147,13 @@ def test_the_latency_table_is_measured_once_and_reported(tmp_path, capsys):
 
     assert "sweep: bench latency ->" in job("baseline")
     record = json.loads((runs / "bench" / "latency" / "results.json").read_text())
-    assert record["argv"][-1] == "0.25" and record["rows"]["adaptive"]["cot_rate"] == 0.25
+    assert record["rows"]["adaptive"]["cot_rate"] == 0.25 and record["inputs"]["cot_rate"] == 0.25
     assert "measured with the others" in job("adaptive")
     assert "not measured again" in job("baseline")
+    (evaluation / "metrics.json").write_text(json.dumps({"agent": {"cot_trigger_rate": 0.5}}))
+    assert "inputs changed" in job("baseline")
+    record = json.loads((runs / "bench" / "latency" / "results.json").read_text())
+    assert record["rows"]["adaptive"]["cot_rate"] == 0.5 and "commit" in record["git"]
 
     from deepsight.reports.__main__ import main as reports_main
 

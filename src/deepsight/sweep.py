@@ -47,7 +47,7 @@ from deepsight.atomic import write_json_atomic
 from deepsight.evaluate import evaluation_identity, identity_hash, run_evaluation
 from deepsight.reports.collect import bench_record
 from deepsight.reports.spec import ReportSpecError, Row, TableSpec, parse_spec
-from deepsight.runinfo import config_hash
+from deepsight.runinfo import config_hash, git_state
 from deepsight.train import existing_clips_fingerprint, train
 
 log = logging.getLogger(__name__)
@@ -217,7 +217,9 @@ def run_reference(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
 def run_bench(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     """A table of benchmark rows (e.g. latency) is `python -m deepsight.bench.<table>
     <bench_args>`, measured once (by the job of its first row and seed) into
-    runs/bench/<table>/results.json; a record made with the same arguments is kept."""
+    runs/bench/<table>/results.json. A record made with the same arguments and the same
+    inputs (the module's optional `inputs(argv)`, e.g. the CoT rate an --eval-dir gives)
+    is kept; the record also stores the commit that measured it."""
     import importlib
 
     first = next(r for r in spec.rows if r.bench is not None)
@@ -231,18 +233,23 @@ def run_bench(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
         before = json.loads(path.read_text()) if path.is_file() else {}
     except ValueError as e:
         raise SweepError(f"{path}: unreadable benchmark record ({e}); fix or remove it") from e
-    if before.get("argv") == args:
-        print(f"sweep: {path} was measured with these arguments: not measured again")
-        return
     try:
         bench = importlib.import_module(f"deepsight.bench.{spec.name}")
     except ModuleNotFoundError as e:
         raise SweepError(f"sweeps/{spec.name}.yaml has bench rows but there is no deepsight.bench.{spec.name}") from e
-    try:
+    command = f"python -m deepsight.bench.{spec.name} {' '.join(args)}"
+    try:  # SystemExit: the bench's own argument errors (e.g. an --eval-dir without metrics.json)
+        stamp = bench.inputs(args) if hasattr(bench, "inputs") else {}
+        if before.get("argv") == args and before.get("inputs", {}) == stamp:
+            print(f"sweep: {path} was measured with these arguments and inputs: not measured again")
+            return
+        if before.get("argv") == args:
+            print(f"sweep: {path}: inputs changed ({before.get('inputs')} -> {stamp}): measuring again")
         out = bench.main(args)
-    except SystemExit as e:  # the bench's own argument errors (e.g. an --eval-dir without metrics.json)
-        raise SweepError(f"python -m deepsight.bench.{spec.name} {' '.join(args)}: {e}") from e
-    write_json_atomic(path, {"name": spec.name, "argv": args, "status": "finished", **out})
+    except SystemExit as e:
+        raise SweepError(f"{command}: {e}") from e
+    write_json_atomic(path, {"name": spec.name, "argv": args, "inputs": stamp, "status": "finished",
+                             "git": git_state(), **out})
     print(f"sweep: bench {spec.name} -> {path}")
 
 

@@ -319,17 +319,30 @@ def format_table(rows: dict[str, dict[str, Any]], setup: str) -> str:
     return "\n".join(lines)
 
 
+def _rate(a: argparse.Namespace) -> tuple[float | None, str | None]:
+    """The adaptive row's CoT rate and where it came from (--cot-rate or --eval-dir)."""
+    if a.eval_dir is None:
+        return a.cot_rate, "--cot-rate" if a.cot_rate is not None else None
+    try:
+        return cot_rate_from_eval(a.eval_dir), str(a.eval_dir / "metrics.json")
+    except ValueError as e:
+        raise SystemExit(str(e)) from e
+
+
+def inputs(argv: list[str]) -> dict[str, Any]:
+    """What a measurement depends on besides its arguments: the CoT rate, which an
+    --eval-dir's metrics.json changes when that run is evaluated again (the sweep measures
+    again when this differs from its record's)."""
+    rate, source = _rate(parse_args(argv))
+    return {"cot_rate": rate, "cot_rate_source": source}
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the bench, print the table, write --json; returns what --json writes."""
     a = parse_args(argv)
     if a.device == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: torch.cuda.is_available() is False")
-    rate, source = a.cot_rate, "--cot-rate" if a.cot_rate is not None else None
-    if a.eval_dir is not None:
-        try:
-            rate, source = cot_rate_from_eval(a.eval_dir), str(a.eval_dir / "metrics.json")
-        except ValueError as e:
-            raise SystemExit(str(e)) from e
+    rate, source = _rate(a)
     if a.threads:
         torch.set_num_threads(a.threads)
     device = torch.device(a.device)
