@@ -71,6 +71,21 @@ def test_pixel_offset_two_tokens_per_waypoint():
     assert at.token_strings()[0] == "<|ax_-255|>" and at.token_strings()[-1] == "<|ay_255|>"
 
 
+@pytest.mark.parametrize("make", [grid, offsets])
+def test_far_first_writes_the_span_last_waypoint_first_and_decodes_in_time_order(make):
+    wp = np.array([[1.0, -0.5], [2.1, 0.0], [3.3, 0.6], [4.0, 1.25]])
+    near, far = make(), make(order="far_first")
+    ids, rev = near.encode(wp).ids, far.encode(wp).ids
+    k = near.per_waypoint
+    spans = [ids[i: i + k] for i in range(0, len(ids), k)]
+    assert rev == [t for span in spans[::-1] for t in span]  # the same tokens, waypoints reversed
+    assert np.array_equal(far.decode(rev + [END], speed=0.0).waypoints, near.decode(ids + [END], speed=0.0).waypoints)
+    assert np.array_equal(far.quantization_error(wp), near.quantization_error(wp))
+    assert np.array_equal(far.coordinates(), near.coordinates())  # per token: the soft targets do not move
+    with pytest.raises(Exception, match="actions.order"):
+        make(order="backwards")
+
+
 @pytest.mark.parametrize("make,far", [(grid, [[70.0, 0.0], [10.0, -25.0]]), (offsets, [[70.0, 0.0], [10.0, -64.0]])])
 def test_out_of_range_targets_are_clipped_and_counted(make, far):
     at = make()

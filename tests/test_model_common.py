@@ -31,12 +31,12 @@ WORLD = {"features": WorldSpec("features", frames=2, tokens_per_frame=3, dim=8),
 
 
 def tiny_cfg(tmp: Path, world: str = "features", cot: bool = True, scheme: str = "grid",
-             loss: LossWeights | None = None, **model: object) -> DeepSightConfig:
+             loss: LossWeights | None = None, order: str = "near_first", **model: object) -> DeepSightConfig:
     m = ModelConfig(tokenizer_cache=str(tmp / "tok"), tiny_hidden=64, tiny_heads=4, tiny_kv_heads=2,
                     tiny_layers=2, tiny_intermediate=128, tiny_vision_hidden=32, tiny_vision_layers=2,
                     tiny_vision_heads=2, tiny_vision_intermediate=64, tiny_vocab=512, image_height=SIZE,
                     image_width=SIZE, history_frames=HIST, cot=cot, max_cot_tokens=24, **model)
-    return DeepSightConfig(model=m, world=replace(WORLD[world]), actions=ActionTokenConfig(scheme=scheme, **GRID),
+    return DeepSightConfig(model=m, world=replace(WORLD[world]), actions=ActionTokenConfig(scheme=scheme, order=order, **GRID),
                            loss=loss or LossWeights())
 
 

@@ -11,9 +11,10 @@ from tests.conftest import one_thread
 from tests.test_model_common import make_sample, tiny_model
 
 
-@pytest.mark.parametrize("world", ["features", "codes"])
-def test_tiny_model_overfits_a_handful_of_samples(tmp_path, world):
-    model = tiny_model(tmp_path, world=world)
+@pytest.mark.parametrize("world,order", [("features", "near_first"), ("codes", "near_first"),
+                                         ("features", "far_first")])
+def test_tiny_model_overfits_a_handful_of_samples(tmp_path, world, order):
+    model = tiny_model(tmp_path, world=world, order=order)
     samples = [make_sample(i, model.cfg) for i in range(4)]  # two with a CoT text, two simple
     b = model.make_processor()(samples)
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=3e-3)

@@ -66,6 +66,7 @@ RESUME_MAY_CHANGE = ("trainer.max_steps",)
 # not turn every earlier run into "another config". One line per added key.
 ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "world.start": (0.0, "frames"),  # 2026-12-17: target frames started at t + 0 before
+    "actions.order": ("near_first", "scheme"),  # 2026-12-17: waypoints were in time order before
 }
 
 

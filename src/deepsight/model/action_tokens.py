@@ -11,6 +11,8 @@ Two schemes (`ActionTokenConfig.scheme`):
   per axis (511: -255 .. 255); error at most half a step per axis.
 
 Targets outside the representable range are clipped to the nearest cell and counted.
+`order=far_first` writes the waypoints last-first (the token span only: encode takes and
+decode returns them in time order).
 
 Decoding a generated span is strict: exactly the expected action tokens (x/y alternating
 for pixel_offset), then the end token. Anything else (wrong count, a text or unknown
@@ -97,7 +99,7 @@ class ActionTokenizer:
         """Where each action token points, in id order: grid -> [K, 2] cell centres (x, y);
         pixel_offset -> [2n, 2] (axis 0 = x / 1 = y, offset in metres)."""
         if self.cfg.scheme == "grid":
-            return self.cell_centres(range(self.first_id, self.first_id + self.size))
+            return self._points(range(self.first_id, self.first_id + self.size))
         n = self.cfg.offset_values
         offs = (np.arange(n) - self.half) * self.cfg.offset_resolution
         return np.concatenate([np.stack([np.zeros(n), offs], 1), np.stack([np.ones(n), offs], 1)])
@@ -122,6 +124,8 @@ class ActionTokenizer:
             raise ValueError(f"waypoints: expected finite [{self.cfg.waypoints}, 2], got "
                              f"{wp.shape} {wp.tolist()}")
         c = self.cfg
+        if c.order == "far_first":
+            wp = wp[::-1]
         if c.scheme == "grid":
             ix = np.floor((wp[:, 0] - c.x_min) / c.cell).astype(np.int64)
             iy = np.floor((wp[:, 1] - c.y_min) / c.cell).astype(np.int64)
@@ -136,14 +140,19 @@ class ActionTokenizer:
         return [self.first_id + int(k) for k in local], int(outside.sum())
 
     def cell_centres(self, ids: Sequence[int]) -> np.ndarray:
-        """Well-formed action ids -> waypoints [N, 2] (no validation: see `decode`)."""
+        """A well-formed trajectory span -> its waypoints [N, 2] in time order (no
+        validation: see `decode`)."""
+        xy = self._points(ids)
+        return xy[::-1].copy() if self.cfg.order == "far_first" else xy
+
+    def _points(self, ids: Sequence[int]) -> np.ndarray:
+        """Action ids -> the points they stand for [N, 2], in the ids' order."""
         local = np.asarray(ids, dtype=np.int64) - self.first_id
         c = self.cfg
         if c.scheme == "grid":
             ix, iy = local // self.ny, local % self.ny
             return np.stack([c.x_min + (ix + 0.5) * c.cell, c.y_min + (iy + 0.5) * c.cell], axis=1)
-        v = local.reshape(-1, 2) - np.array([0, c.offset_values]) - self.half
-        return v * c.offset_resolution
+        return (local.reshape(-1, 2) - np.array([0, c.offset_values]) - self.half) * c.offset_resolution
 
     def decode(self, ids: Sequence[int], speed: float, vocab_size: int | None = None) -> DecodeResult:
         """A generated trajectory span (action tokens, then the end token if `end_id` is set)

@@ -18,6 +18,7 @@ from deepsight.config import ConfigError, from_dict, to_plain
 BACKBONES = ("tiny", "qwen2_5_vl_3b")
 WORLD_MODES = ("features", "codes", "none")
 ACTION_SCHEMES = ("grid", "pixel_offset")
+ACTION_ORDERS = ("near_first", "far_first")
 
 
 
@@ -160,6 +161,10 @@ class ActionTokenConfig:
     cells of `cell` metres over x in [x_min, x_max] (forward), y in [y_min, y_max] (right).
     pixel_offset: the released code's scheme, two tokens per waypoint, an x and a y offset
     from the ego in units of `offset_resolution` metres, `offset_values` values per axis.
+    order: near_first (the waypoints in time order, the paper's) or far_first (the 2 s
+    waypoint first, then 1.5 s, ...): decoding is autoregressive, so the first waypoint
+    generated makes the decision the others follow, and at 0.5 s a brake differs from
+    going on by about a cell while at 2 s it differs by metres.
     """
 
     scheme: str = "grid"
@@ -172,10 +177,13 @@ class ActionTokenConfig:
     cell: float = 0.5
     offset_values: int = 511  # odd: offsets -(n//2) .. n//2
     offset_resolution: float = 0.25
+    order: str = "near_first"
 
     def __post_init__(self) -> None:
         if self.scheme not in ACTION_SCHEMES:
             raise ConfigError(f"actions.scheme={self.scheme!r}: expected one of {ACTION_SCHEMES}")
+        if self.order not in ACTION_ORDERS:
+            raise ConfigError(f"actions.order={self.order!r}: expected one of {ACTION_ORDERS}")
         if self.waypoints < 1 or self.dt <= 0:
             raise ConfigError(f"actions.waypoints={self.waypoints}, actions.dt={self.dt}: must be > 0")
         if self.scheme == "grid":
