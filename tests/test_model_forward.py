@@ -331,3 +331,26 @@ def test_soft_labels_rank_a_near_miss_above_a_far_one(tmp_path):
 def test_negative_traj_sigma_is_refused():
     with pytest.raises(ConfigError, match="loss.traj_sigma"):
         LossWeights(traj_sigma=-0.5)
+    with pytest.raises(ConfigError, match="loss.traj_first"):
+        LossWeights(traj_first=0.0)
+
+
+def test_traj_first_weighs_each_samples_first_action_token(tmp_path):
+    """loss.traj_first = w: L_traj = (w * sum(first) + sum(rest)) / (w * B + n_rest), the
+    first action token of each sample against the other trajectory tokens (actions, end)."""
+    from deepsight.model.processor import IGNORE, KIND_TRAJ
+
+    model = tiny_model(tmp_path)
+    b = batch_of(model)
+    n = int((b.label_kind[:, 1:] == KIND_TRAJ)[b.labels[:, 1:] != IGNORE].sum())  # trajectory targets
+    B = b.batch_size
+
+    def traj(w: float) -> float:
+        model.cfg.loss = LossWeights(traj_first=w)
+        with torch.no_grad():
+            return float(model(b).losses["traj"])
+
+    plain, first = traj(1.0), traj(1e7)  # a huge weight leaves the first tokens' mean
+    rest = (plain * n - first * B) / (n - B)
+    assert abs(first - rest) > 1e-3  # the two groups differ, so the weighting shows
+    assert traj(3.0) == pytest.approx((3 * B * first + (n - B) * rest) / (3 * B + n - B), rel=1e-4)

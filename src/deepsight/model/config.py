@@ -208,16 +208,24 @@ class LossWeights:
     around its target instead of the one-hot cell (not in the paper, which uses plain CE;
     0 keeps it). One-hot CE over K cells rewards only the exact cell, so a small model
     trained briefly gets no signal that a plan 1 m left of the label beats one 10 m off.
+
+    `traj_first` weighs the first action token of each trajectory against the others
+    (1 = a plain mean; not in the paper). Teacher-forced, the later waypoints see the
+    labelled first one and only extend it, so the first generated token makes the
+    decision (brake or go on) and, at weight 1, carries a quarter of the loss.
     """
 
     traj: float = 1.0
     cot: float = 1.0
     world: float = 1.0
     traj_sigma: float = 0.0
+    traj_first: float = 1.0
 
     def __post_init__(self) -> None:
         if self.traj_sigma < 0:
             raise ConfigError(f"loss.traj_sigma={self.traj_sigma}: must be >= 0 (metres; 0 = one-hot CE)")
+        if not self.traj_first > 0:
+            raise ConfigError(f"loss.traj_first={self.traj_first}: must be > 0 (1 = every trajectory token alike)")
 
 
 @dataclass

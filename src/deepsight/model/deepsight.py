@@ -363,7 +363,14 @@ class DeepSightModel(nn.Module):
             q = self._soft_action_targets(target[sel][is_action] - a0)  # [N_act, K]
             ce = ce.clone()
             ce[is_action] = -(q * logits[is_action].log_softmax(-1)[:, a0: a0 + na]).sum(-1)
-        losses = {"traj": ce[kind == KIND_TRAJ].mean()}
+        traj = kind == KIND_TRAJ
+        if self.cfg.loss.traj_first == 1.0:
+            losses = {"traj": ce[traj].mean()}
+        else:  # a weighted mean: each sample's first action token weighs traj_first
+            w = torch.ones_like(ce)
+            first = torch.nonzero(is_action).view(B, -1)[:, 0]  # [B] index of each sample's first action target
+            w[first] = self.cfg.loss.traj_first
+            losses = {"traj": (w * ce)[traj].sum() / w[traj].sum()}
         if self.cfg.model.cot:
             losses["cot"] = ce[kind == KIND_COT].mean()
 
