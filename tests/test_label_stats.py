@@ -43,3 +43,27 @@ def test_cli_counts_rejected_folders(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "Broken_Embedded_Route9_Weather0: no anno/ folder" in text and "1 clips read, 1 rejected" in text
     assert out.read_text().splitlines()[0].startswith("source,scenario,clips,samples")
+
+
+def test_dense_keys_are_the_braking_frames_between_the_stride_samples(tmp_path):
+    """A clip at 5 m/s that stops dead at frame 30: with `future` labels, frame f < 30 ends
+    its 2 s label (30 - f) x 0.5 m ahead against constant velocity's 10 m, a brake
+    (< 8 m) from frame 15 on; the stride-5 frames are already samples."""
+    import gzip
+
+    from deepsight.data.datamodule import select_keys
+    from deepsight.data.label_stats import dense_keys
+
+    clip = write_clip(tmp_path, frames=60, yaw_rate=0.0)
+    stop = json.loads(gzip.open(clip / "anno" / "00030.json.gz").read())
+    for i in range(30, 60):
+        f = clip / "anno" / f"{i:05d}.json.gz"
+        a = json.loads(gzip.open(f).read())
+        a.update(x=stop["x"], y=stop["y"], speed=0.0)
+        with gzip.open(f, "wt") as out:
+            json.dump(a, out)
+    clips = find_clips(tmp_path).clips
+    extra = dense_keys(clips, 5, "brake", labels="future", progress=False)
+    assert [k.frame for k in extra] == [f for f in range(15, 30) if f % 5]
+    keys, dropped = select_keys(clips, 5, pad_history=True, extra=extra)
+    assert dropped == 0 and [k.frame for k in keys] == sorted({*range(0, 40, 5), *(k.frame for k in extra)})

@@ -17,6 +17,10 @@ balance_standstill: true
 # > 0: samples that constant velocity (the copycat) misses weigh 1 + gain x error / mean
 # error (deepsight.data.balance.keyframe_weights; 0 = off)
 keyframe_gain: 1.0
+# true: also every frame between the every-`stride` samples whose label brakes
+# (deepsight.data.label_stats.dense_keys): braking is rare (2-4 % of the expert's moving
+# samples) and its distinct recorded states are otherwise used one in five
+dense_brakes: false
 val_fraction: 0.15  # of clips, stratified by scenario type
 max_val_samples: 192
 batch_size: 8

@@ -67,6 +67,7 @@ RESUME_MAY_CHANGE = ("trainer.max_steps",)
 ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "world.start": (0.0, "frames"),  # 2026-12-17: target frames started at t + 0 before
     "actions.order": ("near_first", "scheme"),  # 2026-12-17: waypoints were in time order before
+    "data.dense_brakes": (False, "stride"),  # 2026-12-17: every stride-th frame only before
     "loss.traj_first": (1.0, "traj_sigma"),  # 2026-12-17: every trajectory token weighed alike before
 }
 

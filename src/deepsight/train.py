@@ -154,7 +154,14 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                                      "config_hash": config_hash(cfg, data_fp),
                                      "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     pad = bool(cfg.data.pad_history)
-    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, cfg.data.stride, pad_history=pad)[0]]
+    extra = []
+    if cfg.data.get("dense_brakes"):
+        from deepsight.data.label_stats import dense_keys
+
+        extra = dense_keys(clips, int(cfg.data.stride), "brake", str(cfg.data.labels), pad)
+        log.info("data.dense_brakes: %d braking frames between the every-%d samples added", len(extra),
+                 int(cfg.data.stride))
+    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, cfg.data.stride, pad_history=pad, extra=extra)[0]]
     timing["clips_s"] = time.perf_counter() - t0
 
     # adaptive CoT targets (annotated once, cached); rejected frames are dropped and counted
@@ -167,7 +174,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         cot_index = build_cot_index(cfg.cot, clips, frames)
         cot_report = cot_index.report.to_dict()
         log.info("%s", cot_index.report.format())
-    keys, dropped = select_keys(clips, cfg.data.stride, cot_index.usable if cot_index else None, pad)
+    keys, dropped = select_keys(clips, cfg.data.stride, cot_index.usable if cot_index else None, pad, extra)
     timing["cot_s"] = time.perf_counter() - t
 
     # world targets: a frozen encoder's features (or codes) of the future frames, cached

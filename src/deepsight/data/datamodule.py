@@ -56,11 +56,13 @@ class SampleDataset(Dataset):
 
 def select_keys(clips: Sequence[Clip], stride: int = 1,
                 keep: Callable[[Clip, int], bool] | None = None,
-                pad_history: bool = False) -> tuple[list[SampleKey], int]:
-    """Indexed samples (from frame 0 with `pad_history`), minus those `keep` rejects (e.g.
-    frames whose CoT annotation was rejected); returns the keys and how many were dropped,
-    which the caller reports."""
-    keys = index_samples(clips, stride=stride, history=0 if pad_history else WAYPOINTS * STEP)
+                pad_history: bool = False, extra: Sequence[SampleKey] = ()) -> tuple[list[SampleKey], int]:
+    """Indexed samples (from frame 0 with `pad_history`) and `extra` keys (e.g. the
+    braking frames between them), minus those `keep` rejects (e.g. frames whose CoT
+    annotation was rejected); returns the keys and how many were dropped, which the
+    caller reports."""
+    keys = sorted({*index_samples(clips, stride=stride, history=0 if pad_history else WAYPOINTS * STEP), *extra},
+                  key=lambda k: (k.clip, k.frame))
     if keep is None:
         return keys, 0
     kept = [k for k in keys if keep(clips[k.clip], k.frame)]

@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from deepsight.conventions import STEP, WAYPOINTS
 from deepsight.data.balance import motions
 from deepsight.data.clips import Clip, find_clips
 from deepsight.data.datamodule import scenario_of
-from deepsight.data.samples import LABELS, SampleBuilder, index_samples
+from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_samples
 
 MOVING = 2.0  # m/s
 REST = 0.5  # m/s, as data.balance's standstill
@@ -47,6 +48,19 @@ def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> di
     moving, rest = speed >= MOVING, speed < REST
     return {"moving": moving, "brake": moving & (end_x < 0.8 * cv_end), "hard_brake": moving & (end_x < 0.5 * cv_end),
             "turn": moving & (np.abs(end_y) > 1.0), "rest": rest, "pull_away": rest & (end_x > 2.0)}
+
+
+def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labels: str = "expert_plan",
+               pad_history: bool = True, progress: bool = True) -> list[SampleKey]:
+    """The frames between the every-`stride` samples whose label falls in `category` (e.g.
+    every braking frame, not every fifth): a rare response gets all the distinct states the
+    clips recorded of it instead of one in `stride`."""
+    builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=pad_history)
+    keys = [k for k in index_samples(clips, 1, history=0 if pad_history else WAYPOINTS * STEP)
+            if (k.frame - (0 if pad_history else WAYPOINTS * STEP)) % stride]
+    speed, wp = motions(builder, keys, progress=progress)
+    mask = label_masks(speed, wp)[category]
+    return [k for k, m in zip(keys, mask, strict=True) if m]
 
 
 def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, int]:
