@@ -230,6 +230,12 @@ def test_manoeuvre_table_scores_the_runs_own_plans_against_its_labels(trained, s
     assert set(table.split) <= {"train", "val"}  # the run's own clips: split as its training split them
     assert set(table.source) == {"clean"} and set(table.category) <= {"brake", "hard_brake", "turn", "pull_away"}
     assert (table.samples <= 3).all() and table["reproduced_%"].between(0, 100).all()
+    # the first generated waypoint, teacher-forced: a token's expected x, near constant velocity's scale
+    ratios = table[table.category.isin(["brake", "hard_brake"])]
+    assert ratios[["first tf/cv", "first label/cv"]].notna().all().all()
+    assert ratios["first tf/cv"].between(-5, 20).all() and ratios["first label/cv"].between(0, 0.8 + 1e-9).all() \
+        if not ratios.empty else True
+    assert table[table.category.isin(["turn", "pull_away"])]["first tf/cv"].isna().all()
     # the labels of every counted sample are in their category (the plans are scored by the same rule)
     clips = find_clips(sim_clips).clips
     b = SampleBuilder(clips, cameras=(), load_images=False, labels="expert_plan", pad_history=True)

@@ -8,7 +8,12 @@ run's split (train / val, as its training split the clips; `other` for clips it 
 A plan reproduces a label's category when it falls in the same category by the same
 thresholds (a turn: to the same side). `plan/cv` and `label/cv` are the mean 2 s endpoints
 as a fraction of constant velocity's: a plan at 1.00 where the label brakes to 0.5 keeps
-driving. This separates "never learned it" (train split) from "does not generalise" (val,
+driving. `first tf/cv` is the same fraction for the first waypoint the run generates
+(the 0.5 s one, or the 2 s one with actions.order=far_first), the mean of its token
+distribution when the run reads the sample with its labels (teacher-forced, CoT
+placeholder); `first label/cv` is that waypoint's label. Decoding is autoregressive, so
+that token is the decision the later ones follow (n/a for the codes world, whose
+trajectory reads the generated codes). This separates "never learned it" (train split) from "does not generalise" (val,
 other), which closed-loop scores cannot. Up to --per-group samples per (source, split,
 category), evenly spread; each is a real forward pass through the run (the sample built
 by the training code, images and all).
@@ -19,6 +24,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -33,7 +39,9 @@ from deepsight.data.samples import SampleBuilder, index_samples
 from deepsight.model.run import load_run
 
 CATEGORIES = ("brake", "hard_brake", "turn", "pull_away")
-COLUMNS = ["source", "split", "category", "samples", "reproduced_%", "label/cv", "plan/cv"]
+COLUMNS = ["source", "split", "category", "samples", "reproduced_%", "label/cv", "plan/cv", "first label/cv",
+           "first tf/cv"]
+RATIOS = ("brake", "hard_brake")  # categories whose endpoints are compared with constant velocity's
 
 
 def _splits(clips: list, results: dict, root: Path) -> list[str]:
@@ -74,11 +82,14 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
                 jobs.append((g, cat, idx[np.linspace(0, len(idx) - 1, min(per_group, len(idx))).astype(int)]))
     bar = tqdm(total=sum(len(j[2]) for j in jobs), desc="plans", unit="sample", disable=not progress)
     for g, cat, idx in jobs:
-        plans = []
+        plans, first = [], []
         for i in idx:
-            batch = loaded.processor([builder(keys[i])], targets=False)
+            sample = builder(keys[i])
+            batch = loaded.processor([sample], targets=False)
             with torch.no_grad():
                 plans.append(np.asarray(loaded.model.predict(batch)[0].waypoints, float))
+                if cat in RATIOS:
+                    first.append(first_token(loaded.model, loaded.processor, sample))
             bar.update(1)
         plan = np.stack(plans)
         got = label_masks(speed[idx], plan)[cat]
@@ -89,9 +100,38 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
         rows.append({"source": source, "split": sp, "category": cat, "samples": len(idx),
                      "reproduced_%": round(100 * float(got.mean()), 1),
                      "label/cv": round(float((wp[idx, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None,
-                     "plan/cv": round(float((plan[:, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None})
+                     "plan/cv": round(float((plan[:, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None,
+                     **_first_columns(first, wp[idx], speed[idx], loaded.model)})
     bar.close()
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def first_token(model: torch.nn.Module, processor: Any, sample: dict[str, Any]) -> float | None:
+    """The expected x (metres) of the first waypoint `model` generates for `sample`, read
+    teacher-forced (labels in, CoT placeholder); None for the codes world."""
+    w = model.cfg.world
+    if w.mode == "codes":
+        return None
+    s = {**sample, "cot": None}
+    if w.mode == "features":  # the feature targets enter only the loss, never the input
+        s["world_target"] = torch.zeros(w.frames, w.tokens_per_frame, w.dim)
+    with torch.no_grad():
+        logits = model(processor([s], targets=True)).traj_logits[0, 0]  # [K] over the action block
+    xy = model.actions.coordinates()
+    x_tokens = np.ones(len(xy), bool) if model.actions.cfg.scheme == "grid" else xy[:, 0] == 0
+    p = logits[torch.from_numpy(x_tokens)].softmax(-1).numpy()
+    return float((p * xy[x_tokens, 0 if model.actions.cfg.scheme == "grid" else 1]).sum())
+
+
+def _first_columns(first: list[float | None], labels: np.ndarray, speed: np.ndarray,
+                   model: torch.nn.Module) -> dict[str, float | None]:
+    if not first or any(v is None for v in first):
+        return {"first label/cv": None, "first tf/cv": None}
+    a = model.actions.cfg
+    k = a.waypoints - 1 if a.order == "far_first" else 0  # the waypoint generated first
+    cv = np.maximum(speed * a.dt * (k + 1), 1e-6)
+    return {"first label/cv": round(float((labels[:, k, 0] / cv).mean()), 2),
+            "first tf/cv": round(float((np.array(first) / cv).mean()), 2)}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
