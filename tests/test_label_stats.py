@@ -45,7 +45,7 @@ def test_cli_counts_rejected_folders(tmp_path, capsys):
     assert out.read_text().splitlines()[0].startswith("source,scenario,clips,samples")
 
 
-def test_dense_keys_are_the_braking_frames_between_the_stride_samples(tmp_path):
+def test_dense_keys_are_the_braking_frames_between_the_stride_samples(tmp_path, monkeypatch):
     """A clip at 5 m/s that stops dead at frame 30: with `future` labels, frame f < 30 ends
     its 2 s label (30 - f) x 0.5 m ahead against constant velocity's 10 m, a brake
     (< 8 m) from frame 15 on; the stride-5 frames are already samples."""
@@ -67,3 +67,18 @@ def test_dense_keys_are_the_braking_frames_between_the_stride_samples(tmp_path):
     assert [k.frame for k in extra] == [f for f in range(15, 30) if f % 5]
     keys, dropped = select_keys(clips, 5, pad_history=True, extra=extra)
     assert dropped == 0 and [k.frame for k in keys] == sorted({*range(0, 40, 5), *(k.frame for k in extra)})
+
+    # cached: the second call reads the file instead of the annotations; a broken file is named
+    import pytest
+
+    import deepsight.data.label_stats as ls
+    from deepsight.cache import CacheError
+
+    cache = tmp_path / "cache"
+    assert dense_keys(clips, 5, "brake", labels="future", progress=False, cache=cache) == extra
+    (file,) = cache.glob("dense-brake-*.json")
+    monkeypatch.setattr(ls, "_dense_keys", None)  # reading the annotations again would fail
+    assert dense_keys(clips, 5, "brake", labels="future", progress=False, cache=cache) == extra
+    file.write_text("{not json")
+    with pytest.raises(CacheError, match=file.name):
+        dense_keys(clips, 5, "brake", labels="future", progress=False, cache=cache)

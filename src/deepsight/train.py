@@ -158,7 +158,8 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     if cfg.data.get("dense_brakes"):
         from deepsight.data.label_stats import dense_keys
 
-        extra = dense_keys(clips, int(cfg.data.stride), "brake", str(cfg.data.labels), pad)
+        extra = dense_keys(clips, int(cfg.data.stride), "brake", str(cfg.data.labels), pad,
+                           cache=Path(cfg.paths.cache) / "dense_keys")
         log.info("data.dense_brakes: %d braking frames between the every-%d samples added", len(extra),
                  int(cfg.data.stride))
     frames = [(clips[k.clip], k.frame) for k in select_keys(clips, cfg.data.stride, pad_history=pad, extra=extra)[0]]

@@ -15,15 +15,18 @@ control) or `clean` (the expert drove). Clips that cannot be read are counted an
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from deepsight.atomic import write_text_atomic
+from deepsight.cache import CacheError, stable_hash
 from deepsight.conventions import STEP, WAYPOINTS
 from deepsight.data.balance import motions
-from deepsight.data.clips import Clip, find_clips
+from deepsight.data.clips import Clip, clips_fingerprint, find_clips
 from deepsight.data.datamodule import scenario_of
 from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_samples
 
@@ -51,10 +54,32 @@ def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> di
 
 
 def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labels: str = "expert_plan",
-               pad_history: bool = True, progress: bool = True) -> list[SampleKey]:
+               pad_history: bool = True, progress: bool = True, cache: Path | None = None) -> list[SampleKey]:
     """The frames between the every-`stride` samples whose label falls in `category` (e.g.
     every braking frame, not every fifth): a rare response gets all the distinct states the
-    clips recorded of it instead of one in `stride`."""
+    clips recorded of it instead of one in `stride`. Finding them reads every frame's
+    annotation, so with `cache` (a folder) the frames are kept in a JSON file keyed by the
+    clips' fingerprint and the arguments, and read back by the next run."""
+    path = None
+    if cache is not None:
+        key = stable_hash({"clips": clips_fingerprint(list(clips)), "stride": stride, "category": category,
+                           "labels": labels, "pad_history": pad_history, "moving_m_s": MOVING})
+        path = Path(cache) / f"dense-{category}-{key}.json"
+        if path.is_file():
+            try:
+                frames = json.loads(path.read_text())
+                index = {c.name: i for i, c in enumerate(clips)}
+                return [SampleKey(index[name], int(f)) for name, f in frames]
+            except (ValueError, KeyError, TypeError) as e:
+                raise CacheError(f"{path}: unreadable dense-key cache ({e!r}); delete it to recompute") from e
+    found = _dense_keys(clips, stride, category, labels, pad_history, progress)
+    if path is not None:
+        write_text_atomic(path, json.dumps([[clips[k.clip].name, k.frame] for k in found]))
+    return found
+
+
+def _dense_keys(clips: Sequence[Clip], stride: int, category: str, labels: str, pad_history: bool,
+                progress: bool) -> list[SampleKey]:
     builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=pad_history)
     keys = [k for k in index_samples(clips, 1, history=0 if pad_history else WAYPOINTS * STEP)
             if (k.frame - (0 if pad_history else WAYPOINTS * STEP)) % stride]
@@ -118,8 +143,6 @@ def show(table: pd.DataFrame, csv: Path | None, *after: str) -> None:
     for line in after:
         print(line)
     if csv:
-        from deepsight.atomic import write_text_atomic
-
         write_text_atomic(csv, table.to_csv(index=False))
         print(f"wrote {csv}")
 
