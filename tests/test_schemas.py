@@ -6,6 +6,8 @@ from __future__ import annotations
 import pytest
 from hydra.errors import ConfigCompositionException
 
+from deepsight.config import ConfigError
+from deepsight.data.config import DataConfig
 from deepsight.lit_module import OptimConfig
 from deepsight.model.config import ActionTokenConfig
 from deepsight.targets.dinov3 import DinoPretrainConfig, DinoV3EncoderConfig
@@ -17,6 +19,7 @@ from tests.test_train import compose_train
     ("optim.lr=fast", "optim.lr"), ("seed=abc", "seed"), ("optim.lrr=1e-3", "optim.lrr"),
     ("loss.traj_sigma=wide", "loss.traj_sigma"), ("world.frames=abc", "world.frames"),
     ("world.encoder.layers=deep", "world.encoder.layers"), ("world.encoder.pretrain.stepz=3", "world.encoder.pretrain.stepz"),
+    ("data.stride=abc", "data.stride"), ("data.keyframe_gain=high", "data.keyframe_gain"), ("data.strid=3", "data.strid"),
 ])
 def test_bad_overrides_fail_at_compose_time_naming_the_key(override, key):
     with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
@@ -34,3 +37,14 @@ def test_defaults_come_from_the_records_that_consume_them():
     vae = compose_train(["world=vae"]).world
     assert vae.mode == "codes" and vae.encoder.codebook_size == VQVAEConfig().codebook_size
     assert set(compose_train(["world=none"]).world) == {"name", "mode"}
+
+
+def test_the_data_group_is_the_record_training_reads():
+    cfg = compose_train([])
+    data = DataConfig.from_cfg(cfg.data)
+    assert data == DataConfig(clips=cfg.paths.clips)  # conf/data/embedded.yaml sets nothing of its own
+    b2d = DataConfig.from_cfg(compose_train(["data=bench2drive", "data.clips=/b2d"]).data)
+    assert (b2d.name, b2d.clips, b2d.labels, b2d.collect_if_missing) == ("bench2drive", "/b2d", "future", False)
+    assert b2d.cameras == data.cameras and b2d.stride == data.stride  # the rest from embedded
+    with pytest.raises(ConfigError, match="data.labels='plan'"):
+        DataConfig.from_cfg(compose_train(["data.labels=plan"]).data)

@@ -5,7 +5,8 @@ config is composed, naming the key (`optim.lr=fast`), before any work.
 `train_schema` types the root of conf/train.yaml: its own keys, `optim`
 (`lit_module.OptimConfig`), `loss` (`model.config.LossWeights`) and `actions`
 (`model.config.ActionTokenConfig`). The groups register their own schemas where their
-records live (the world group: `deepsight.targets.config`); importing this module
+records live (the data group: `deepsight.data.config`; the world group:
+`deepsight.targets.config`); importing this module
 registers every schema the training config composes (the training CLI and tests do).
 """
 
@@ -16,6 +17,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+import deepsight.data.config  # noqa: F401  (registers the data group's schema)
 import deepsight.targets.config  # noqa: F401  (registers the world group's schemas)
 from deepsight.lit_module import OptimConfig
 from deepsight.model.config import ActionTokenConfig, LossWeights

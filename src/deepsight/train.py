@@ -25,6 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
 from deepsight.data.clips import Clip, clips_fingerprint, find_clips, folder_fingerprint
+from deepsight.data.config import DataConfig
 from deepsight.data.datamodule import DeepSightDataModule, select_keys
 from deepsight.data.samples import SampleBuilder
 from deepsight.lit_module import DeepSightLitModule, OptimConfig
@@ -38,16 +39,16 @@ log = logging.getLogger("deepsight.train")
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
 
 
-def load_clips(cfg: DictConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
-    """The clips of `cfg.data`; when the folder holds none and `data.collect_if_missing`,
+def load_clips(data: DataConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
+    """The clips of `data.clips`; when the folder holds none and `data.collect_if_missing`,
     each collection of `data.collect` is run first (a folder someone filled is used as it
     is). Broken clips are returned with their reasons."""
-    root = Path(cfg.data.clips)
-    cams = tuple(cfg.data.cameras)
-    if cfg.data.collect_if_missing and (not root.is_dir() or not find_clips(root).clips):
+    root = Path(data.clips)
+    cams = tuple(data.cameras)
+    if data.collect_if_missing and (not root.is_dir() or not find_clips(root).clips):
         from deepsight.sim.collect import collect  # the embedded world, only when needed
 
-        for entry in cfg.data.collect:
+        for entry in data.collect:
             overrides = [*entry, f"out={root}"]
             log.info("no clips in %s: collecting them with the expert (%s)", root, " ".join(overrides))
             log.info("collected: %s", collect(overrides))
@@ -74,7 +75,7 @@ def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
         "loss": OmegaConf.to_container(cfg.loss, resolve=True)})
 
 
-def sample_inputs(cfg: DictConfig, clips: list[Clip], model: DeepSightModel, targets: Any) -> dict[str, Any]:
+def sample_inputs(data: DataConfig, clips: list[Clip], model: DeepSightModel, targets: Any) -> dict[str, Any]:
     """How this run's samples are built, for the closed-loop agent to build the same ones
     (`deepsight.model.load_run`): cameras, history, yaw offset, the clips' JPEG quality
     (live frames take the same round trip), and the frozen encoders' fingerprints."""
@@ -82,9 +83,9 @@ def sample_inputs(cfg: DictConfig, clips: list[Clip], model: DeepSightModel, tar
 
     quality = sorted({c.meta.get("jpeg_quality") for c in clips}, key=str)
     return {
-        "cameras": list(cfg.data.cameras), "history_camera": str(cfg.data.history_camera),
-        "pad_history": bool(cfg.data.pad_history), "theta_offset": float(cfg.data.theta_offset),
-        "labels": str(cfg.data.labels), "stride": int(cfg.data.stride),
+        "cameras": list(data.cameras), "history_camera": data.history_camera,
+        "pad_history": data.pad_history, "theta_offset": float(data.theta_offset),
+        "labels": data.labels, "stride": data.stride,
         "jpeg_quality": quality[0] if len(quality) == 1 else None,
         # a frozen tower's fingerprint; a trained one is part of the checkpoint's weights
         "vision_tower": hash_weights(model.vision_tower) if model.cfg.model.freeze_vision else None,
@@ -148,21 +149,20 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     timing: dict[str, float] = {}
     t0 = time.perf_counter()
 
-    clips, rejected = load_clips(cfg)
+    data = DataConfig.from_cfg(cfg.data)
+    clips, rejected = load_clips(data)
     data_fp = clips_fingerprint(clips)
     write_json_atomic(started_path, {"config": OmegaConf.to_container(cfg, resolve=True), "data_fingerprint": data_fp,
                                      "config_hash": config_hash(cfg, data_fp),
                                      "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-    pad = bool(cfg.data.pad_history)
+    pad = data.pad_history
     extra = []
-    if cfg.data.get("dense_brakes"):
+    if data.dense_brakes:
         from deepsight.data.label_stats import dense_keys
 
-        extra = dense_keys(clips, int(cfg.data.stride), "brake", str(cfg.data.labels), pad,
-                           cache=Path(cfg.paths.cache) / "dense_keys")
-        log.info("data.dense_brakes: %d braking frames between the every-%d samples added", len(extra),
-                 int(cfg.data.stride))
-    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, cfg.data.stride, pad_history=pad, extra=extra)[0]]
+        extra = dense_keys(clips, data.stride, "brake", data.labels, pad, cache=Path(cfg.paths.cache) / "dense_keys")
+        log.info("data.dense_brakes: %d braking frames between the every-%d samples added", len(extra), data.stride)
+    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, data.stride, pad_history=pad, extra=extra)[0]]
     timing["clips_s"] = time.perf_counter() - t0
 
     # adaptive CoT targets (annotated once, cached); rejected frames are dropped and counted
@@ -175,7 +175,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         cot_index = build_cot_index(cfg.cot, clips, frames)
         cot_report = cot_index.report.to_dict()
         log.info("%s", cot_index.report.format())
-    keys, dropped = select_keys(clips, cfg.data.stride, cot_index.usable if cot_index else None, pad, extra)
+    keys, dropped = select_keys(clips, data.stride, cot_index.usable if cot_index else None, pad, extra)
     timing["cot_s"] = time.perf_counter() - t
 
     # world targets: a frozen encoder's features (or codes) of the future frames, cached
@@ -184,7 +184,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     if cfg.world.mode != "none":
         from deepsight.targets import build_world_targets
 
-        targets = build_world_targets(cfg.world, theta_offset=cfg.data.theta_offset)
+        targets = build_world_targets(cfg.world, theta_offset=data.theta_offset)
         target_stats = targets.prepare([(clips[k.clip], k.frame) for k in keys])
     world = WorldSpec.from_encoder(targets.encoder if targets else None, int(cfg.world.get("frames", 1)))
     timing["targets_s"] = time.perf_counter() - t
@@ -199,27 +199,27 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     if cfg.model.cache_vision:
         from deepsight.data.vision_cache import VisionFeatureCache
 
-        vision = VisionFeatureCache(model, cfg.data.cameras, cfg.data.history_camera,
+        vision = VisionFeatureCache(model, data.cameras, data.history_camera,
                                     Path(cfg.paths.cache) / "vision", pad_history=pad)
         vision_stats = vision.prepare(clips, keys)
     timing["vision_s"] = time.perf_counter() - t
 
     sample_args = dict(world_targets=targets, cot=cot_index.as_source() if cot_index else None,
-                       cot_enabled=bool(cfg.cot.enabled), theta_offset=float(cfg.data.theta_offset), vision=vision,
-                       labels=cfg.data.labels, pad_history=pad)
-    builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, **sample_args)
+                       cot_enabled=bool(cfg.cot.enabled), theta_offset=float(data.theta_offset), vision=vision,
+                       labels=data.labels, pad_history=pad)
+    builder = SampleBuilder(clips, data.cameras, data.history_camera, **sample_args)
     # validation samples also carry the agents' future boxes (the open-loop collision rate)
-    val_builder = SampleBuilder(clips, cfg.data.cameras, cfg.data.history_camera, future_boxes=True, **sample_args)
+    val_builder = SampleBuilder(clips, data.cameras, data.history_camera, future_boxes=True, **sample_args)
     balance: dict[str, Any] = {}
-    keyframe_gain = float(cfg.data.get("keyframe_gain") or 0.0)
-    weighted = bool(cfg.data.get("balance_standstill")) or keyframe_gain > 0
+    keyframe_gain = float(data.keyframe_gain)
+    weighted = data.balance_standstill or keyframe_gain > 0
 
     def train_weights(train_keys: list) -> Any:  # computed on the training split only
         from deepsight.data.balance import keyframe_weights, motions, standstill_weights
 
         speed, wp = motions(builder, train_keys)
         w = np.ones(len(train_keys))
-        if cfg.data.get("balance_standstill"):
+        if data.balance_standstill:
             ws, stats = standstill_weights(speed, wp)
             log.info("%s", stats.format())
             balance["standstill"], w = stats.to_dict(), w * ws
@@ -229,15 +229,15 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
             balance["keyframes"], w = kstats.to_dict(), w * wk
         return w
 
-    dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=cfg.data.batch_size,
-                             val_fraction=cfg.data.val_fraction, num_workers=cfg.data.num_workers,
-                             max_val_samples=cfg.data.max_val_samples,
+    dm = DeepSightDataModule(clips, keys, builder, processor, batch_size=data.batch_size,
+                             val_fraction=data.val_fraction, num_workers=data.num_workers,
+                             max_val_samples=data.max_val_samples,
                              train_weights=train_weights if weighted else None, val_builder=val_builder)
     log.info("data: %d clips (%d rejected), %d train / %d val samples, %d dropped by CoT filtering",
              len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
 
     trainer_cfg = build_strategy(OmegaConf.to_container(cfg.trainer, resolve=True))
-    inputs = sample_inputs(cfg, clips, model, targets)
+    inputs = sample_inputs(data, clips, model, targets)
     lit = DeepSightLitModule(config_record(model.cfg), tokenizer_record(model.tokenizer, model.cfg),
                              OptimConfig(**cfg.optim), total_steps=int(trainer_cfg.get("max_steps", -1)),
                              inputs=inputs, model=model)

@@ -1,0 +1,78 @@
+"""The `data` config group (conf/data/*.yaml) as one typed record, and its structured
+config: each data file starts from `data_schema` (Hydra's ConfigStore), so the YAML holds
+only what it sets and `data.stride=abc` fails when the config is composed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import OmegaConf
+
+from deepsight.config import ConfigError, schema_node
+from deepsight.data.samples import LABELS
+
+# Bench2Drive's six cameras, by their clip folders
+CAMERAS = ("rgb_front", "rgb_front_left", "rgb_front_right", "rgb_back", "rgb_back_left", "rgb_back_right")
+
+
+def _default_collect() -> list[list[str]]:
+    # clean expert drives of 8 seeded routes per scenario type, then 8 more routes per type
+    # (other seeds) driven with DART noise on the executed control and labelled with the
+    # expert's plan: the recoveries a learner needs
+    return [["routes=train", "routes.generate.seeds_per_scenario=8", "workers=2"],
+            ["routes=train", "routes.generate.seeds_per_scenario=8", "routes.generate.seed_start=200000",
+             "routes.generate.id_start=200000", "noise.enabled=true", "workers=2"]]
+
+
+@dataclass
+class DataConfig:
+    name: str = "embedded"
+    clips: str = "${paths.clips}"  # a folder of clips in the Bench2Drive layout
+    cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
+    history_camera: str = "rgb_front"  # the camera whose past frames the model also sees
+    theta_offset: float = 0.0  # yaw = theta + offset; embedded clips store yaw itself
+    stride: int = 5  # a sample every 0.5 s (frames 0.1 s apart are near duplicates)
+    # Samples from frame 0, history before the route start repeating its first frame: the
+    # pull-away from rest is what the agent faces first (without it no sample shows it).
+    pad_history: bool = True
+    # Trajectory labels: expert_plan (the expert's planned positions, anno `expert_plan`;
+    # on noisy frames the recovery) | future (the ego's recorded positions)
+    labels: str = "expert_plan"
+    # At rest, give pulling-away and waiting samples the same total weight
+    # (deepsight.data.balance): the recorded data mostly wait, and a cloned policy then
+    # never leaves a route start.
+    balance_standstill: bool = True
+    # > 0: samples that constant velocity (the copycat) misses weigh 1 + gain x error / mean
+    # error (deepsight.data.balance.keyframe_weights; 0 = off)
+    keyframe_gain: float = 1.0
+    # true: also every frame between the every-`stride` samples whose label brakes
+    # (deepsight.data.label_stats.dense_keys): braking is rare (2-4 % of the expert's
+    # moving samples) and its distinct recorded states are otherwise used one in five
+    dense_brakes: bool = False
+    val_fraction: float = 0.15  # of clips, stratified by scenario type
+    max_val_samples: int = 192
+    batch_size: int = 8
+    num_workers: int = 0
+    # When `clips` holds no clip, each collection here is run first (python -m
+    # deepsight.sim.collect with these overrides, out=<clips>).
+    collect_if_missing: bool = True
+    collect: list[list[str]] = field(default_factory=_default_collect)
+
+    @classmethod
+    def from_cfg(cls, node: Any) -> DataConfig:
+        """The record of a composed `data` node (resolved), checked."""
+        d = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else dict(node)
+        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ConfigError(f"data: unknown key(s) {unknown}")
+        cfg = cls(**d)
+        if cfg.labels not in LABELS:
+            raise ConfigError(f"data.labels={cfg.labels!r}: must be one of {list(LABELS)}")
+        if cfg.stride < 1:
+            raise ConfigError(f"data.stride must be >= 1, got {cfg.stride}")
+        return cfg
+
+
+ConfigStore.instance().store(group="data", name="data_schema", node=schema_node(DataConfig))
