@@ -27,7 +27,7 @@ gate:
   stall_s: 2.0
   stall_speed: 0.3
   go_m: 2.0
-  stuck_s: 5.0          # at rest this long after a collision: the roll-out ends there
+  stuck_s: 0.5          # at rest this long after a collision: the roll-out ends there
 # DART-style noise on the executed control (deepsight.sim.noise.NoiseConfig); the label
 # each frame keeps is the expert's plan (anno `expert_plan`), so the data show recoveries
 noise:

@@ -36,7 +36,10 @@ class GateConfig:
     stall_speed: float = 0.3  # m/s: "at rest"
     go_m: float = 2.0  # the expert's plan ends beyond this (m ahead): "the expert would go"
     infractions: tuple[str, ...] = TRIGGERS  # monitor keys that trigger a takeover
-    stuck_s: float = 5.0  # at rest this long after a collision: the roll-out ends
+    # at rest this long after a collision: the roll-out ends. Short: the frames pinned at
+    # rest against what was hit look like a route start ("wait, static history, a car
+    # ahead") and, at 5 s, stalled the next model at route starts (README, DAgger round 2)
+    stuck_s: float = 0.5
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None) -> GateConfig:
