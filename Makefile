@@ -30,26 +30,31 @@ lint: setup
 	$(BIN)/lint-imports
 
 # The default recipe's data: the expert's clean and DART-noised clips (collected when the
-# clips folder is empty), a round-0 model trained on them, and one DAgger round on other
-# training routes: round 0 drives, the expert takes over after its infractions and stalls
-# (deepsight.sim.dagger) and labels every frame with its plan. Every ablation row trains
-# on the aggregate. Each step skips what is already there.
-DAGGER_ROUTES := routes=train routes.generate.seeds_per_scenario=4 routes.generate.seed_start=300000 \
+# clips folder is empty), then two DAgger rounds on other training routes: the model
+# trained on the clips so far drives, the expert takes over after its infractions and
+# stalls (deepsight.sim.dagger) and labels every frame with its plan, and the roll-outs
+# join the clips. Every ablation row trains on the aggregate. Each step skips what is
+# already there.
+DAGGER1 := routes=train routes.generate.seeds_per_scenario=4 routes.generate.seed_start=300000 \
 	routes.generate.id_start=300000
-# (Round 0 is made once: after the roll-outs join its clips it is no longer the run that
-# config and clips would make, so training it again would be refused.)
+DAGGER2 := routes=train routes.generate.seeds_per_scenario=8 routes.generate.seed_start=500000 \
+	routes.generate.id_start=500000
+# (A round's driver is trained once: after its roll-outs join the clips it is no longer
+# the run that config and clips would make, so training it again would be refused.)
 data: setup
 	test -f runs/train/dagger_round0/seed0/results.json || $(BIN)/python -m deepsight.train +ablation=full name=dagger_round0
-	$(BIN)/python -m deepsight.sim.collect $(DAGGER_ROUTES) driver=runs/train/dagger_round0/seed0 workers=2
+	$(BIN)/python -m deepsight.sim.collect $(DAGGER1) driver=runs/train/dagger_round0/seed0 workers=2
+	test -f runs/train/dagger_round1/seed0/results.json || $(BIN)/python -m deepsight.train +ablation=full name=dagger_round1
+	$(BIN)/python -m deepsight.sim.collect $(DAGGER2) driver=runs/train/dagger_round1/seed0 workers=2
 
-# The main job on the embedded default: the expert closed-loop on dev10 (scored as
-# Bench2Drive), the full DeepSight model trained on the embedded world's clips (collected,
-# annotated, pretrained and cached on first use), then that model driving dev10 closed
-# loop. See the README for what each part takes.
-demo: data
-	$(BIN)/python -m deepsight.evaluate agent=expert routes=dev10 video=none
-	$(BIN)/python -m deepsight.train +ablation=full
-	$(BIN)/python -m deepsight.evaluate agent=deepsight agent.run=runs/train/full/seed0 routes=dev10
+# The main job at demo size (conf/size/demo.yaml, about 10 minutes here): collect one
+# expert clip per scenario type, train the full model briefly, drive it, the expert and
+# constant speed on dev10, and write their table (runs/demo/reports/demo.md). Its data
+# and runs live in data/demo and runs/demo; run again, it reuses what is there.
+demo: setup
+	$(BIN)/python -m deepsight.sweep -m --config-dir sweeps/demo --config-name demo
+	$(BIN)/python -m deepsight.reports --sweeps sweeps/demo --runs runs/demo --out runs/demo/reports
+	cat runs/demo/reports/demo.md
 
 # Paper tables: one Hydra multirun per sweeps/<table>.yaml (rows x seeds; each job trains
 # what is missing and drives it closed loop into the run's results.json), then the tables

@@ -111,7 +111,7 @@ def test_every_sweep_file_composes_and_its_grid_matches_its_table():
 
     files = sorted((ROOT / "sweeps").glob("*.yaml"))
     assert files, "sweeps/ holds no table"
-    for f in files:
+    for f in [*files, ROOT / "sweeps" / "demo" / "demo.yaml"]:  # make demo's sweep too
         cfg = OmegaConf.load(f)
         grid = cfg.hydra.sweeper.params
         assert [str(r) for r in str(grid.row).split(",")] == [str(r.id) for r in cfg.table.rows], f
@@ -126,6 +126,32 @@ def test_every_sweep_file_composes_and_its_grid_matches_its_table():
                 assert (ROOT / "src" / "deepsight" / "bench" / f"{f.stem}.py").is_file(), (f, r.bench)
         for routes in cfg.routes:
             assert (ROOT / "conf" / "routes" / f"{routes}.yaml").is_file(), (f, routes)
+
+
+def test_the_demo_sweep_trains_at_demo_size_in_its_own_folders():
+    """make demo: its job composes the training it runs with size=demo, and the data and
+    runs it makes stay out of the default recipe's folders (data/clips/embedded, runs/)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from deepsight.sweep import path_overrides, table_spec
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        job = compose("sweep_job", overrides=["row=full"])
+    demo = OmegaConf.load(ROOT / "sweeps" / "demo" / "demo.yaml")
+    job = OmegaConf.merge(job, {k: v for k, v in demo.items() if k not in ("defaults", "hydra")})
+    spec = table_spec(job)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        train = compose("train", overrides=[*spec.run_overrides(spec.row("full"), 0), *path_overrides(job)])
+        default = compose("train", overrides=["+ablation=full"])
+    assert train.paths.data.endswith("data/demo") and train.paths.runs.endswith("runs/demo")
+    assert train.data.clips.endswith("data/demo/clips/embedded") and train.data.clips != default.data.clips
+    assert train.trainer.max_steps == 250 < default.trainer.max_steps
+    assert len(train.data.collect) == 1 and "routes.generate.seeds_per_scenario=1" in train.data.collect[0]
+    assert train.world.encoder.pretrain.clips == train.data.clips and train.world.encoder.pretrain.steps == 100
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):  # a size fits every row
+        for f in sorted((ROOT / "conf" / "ablation").glob("*.yaml")):
+            assert compose("train", overrides=[f"+ablation={f.stem}", "size=demo"]).trainer.max_steps == 250, f
 
 
 def test_the_latency_table_is_measured_once_and_reported(tmp_path, capsys):

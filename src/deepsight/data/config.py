@@ -45,12 +45,14 @@ class DataConfig:
     # never leaves a route start.
     balance_standstill: bool = True
     # > 0: samples that constant velocity (the copycat) misses weigh 1 + gain x error / mean
-    # error (deepsight.data.balance.keyframe_weights; 0 = off)
-    keyframe_gain: float = 1.0
+    # error (deepsight.data.balance.keyframe_weights; 0 = off). 4 rather than 1: dev10 48.94
+    # against 34.00 on the same 448 clips (README, r5)
+    keyframe_gain: float = 4.0
     # true: also every frame between the every-`stride` samples whose label brakes
     # (deepsight.data.label_stats.dense_keys): braking is rare (2-4 % of the expert's
-    # moving samples) and its distinct recorded states are otherwise used one in five
-    dense_brakes: bool = False
+    # moving samples) and its distinct recorded states are otherwise used one in five.
+    # On: eval DS 46.40 / 41.70 (seeds 0, 1) against 38.27 off (README, r9 and r5)
+    dense_brakes: bool = True
     val_fraction: float = 0.15  # of clips, stratified by scenario type
     max_val_samples: int = 192
     batch_size: int = 8
