@@ -148,6 +148,20 @@ def test_agent_drives_deterministically_and_is_reported(trained, tmp_path):
     assert m1.routes_expected == 1
 
 
+def test_agent_cot_can_be_forced_closed_or_open(trained, tmp_path):
+    """+agent.cot=never|always: no replan thinks / every replan does (the CoT text is kept)."""
+    fired = {}
+    with one_thread():
+        for mode in ("never", "always"):
+            evaluate_agent(partial(DeepSightAgent, run=str(trained), cot=mode), [ROUTE], tmp_path / mode, workers=1,
+                           max_steps=10, progress=False)
+            preds = [json.loads(x) for x in predictions_path(tmp_path / mode, ROUTE).read_text().splitlines()]
+            fired[mode] = [p["cot"] is not None for p in preds]
+    assert fired == {"never": [False, False], "always": [True, True]}
+    with pytest.raises(ValueError, match="agent.cot='sometimes'"):
+        DeepSightAgent(run=str(trained), cot="sometimes")
+
+
 def test_evaluate_cli_drives_a_run_and_writes_videos(trained, tmp_path):
     out = tmp_path / "eval"
     args = [sys.executable, "-m", "deepsight.evaluate", "agent=deepsight", f"agent.run={trained}", "routes=dev10",

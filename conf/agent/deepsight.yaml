@@ -7,3 +7,6 @@ checkpoint: last    # last | best (best = lowest open-loop val L2, a proxy)
 replan_hz: 2.0      # replans per second (10 Hz world steps: every 5th step)
 threads: 1          # torch CPU threads per worker process (workers=2 on 2 cores)
 constrained: true   # grammar-constrained greedy decoding
+# +agent.cot=never|always forces the run's CoT span closed / open at every replan (default
+# adaptive: the run decides), to see what its reasoning does to the plan; absent here so
+# that evaluations without it keep their identity

@@ -39,17 +39,25 @@ from deepsight.sim.state import MapGeometry, Observation, Trajectory
 FALLBACK = "constant velocity straight ahead at the current speed"
 
 
+# agent.cot: the run decides when to think (adaptive), or its CoT span is forced closed
+# (never) or open (always): a diagnostic of what the CoT does to the plan, not a paper row
+COT_MODES: dict[str, bool | None] = {"adaptive": None, "never": False, "always": True}
+
+
 class DeepSightAgent:
     """See the module docstring. `run`: a run folder or a .ckpt (`deepsight.model.load_run`)."""
 
     name = "deepsight"
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
-                 threads: int | None = 1, constrained: bool = True):
+                 threads: int | None = 1, constrained: bool = True, cot: str = "adaptive"):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
             raise ValueError(f"agent.replan_hz={replan_hz} must divide the world's {hz} Hz")
+        if cot not in COT_MODES:
+            raise ValueError(f"agent.cot={cot!r}: must be one of {sorted(COT_MODES)}")
+        self.force_cot = COT_MODES[cot]
         if threads:
             torch.set_num_threads(int(threads))
         self.loaded = load_run(run, checkpoint)
@@ -87,7 +95,7 @@ class DeepSightAgent:
         batch = self.processor([sample], targets=False)
         t1 = time.perf_counter()
         timing: dict[str, float] = {}
-        pred = self.model.predict(batch, constrained=self.constrained, timing=timing)[0]
+        pred = self.model.predict(batch, constrained=self.constrained, timing=timing, force_cot=self.force_cot)[0]
         t2 = time.perf_counter()
         parts = {"inputs": t1 - t0, **timing, "total": t2 - t0}
         for k, v in parts.items():
