@@ -51,7 +51,7 @@ class DataConfig:
     # true: also every frame between the every-`stride` samples whose label brakes
     # (deepsight.data.label_stats.dense_keys): braking is rare (2-4 % of the expert's
     # moving samples) and its distinct recorded states are otherwise used one in five.
-    # On: eval DS 46.40 / 41.70 (seeds 0, 1) against 38.27 off (README, r9 and r5)
+    # On: eval DS 42.94 +- 3.04 over seeds 0-2 against 38.27 off, seed 0 (README, r9, r5)
     dense_brakes: bool = True
     val_fraction: float = 0.15  # of clips, stratified by scenario type
     max_val_samples: int = 192
