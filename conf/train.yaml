@@ -14,7 +14,7 @@ defaults:
   - cot: adaptive
   - trainer: cpu
   - logger: default
-  - size: small  # small (the laptop recipe) | demo (make demo) | smoke
+  - size: small  # small (the laptop recipe) | demo (make demo)
   - _self_
 
 # The default recipe's trajectory loss: each action token against a Gaussian of sigma 1 m
