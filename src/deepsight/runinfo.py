@@ -68,6 +68,8 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "world.start": (0.0, "frames"),  # 2026-12-17: target frames started at t + 0 before
     "actions.order": ("near_first", "scheme"),  # 2026-12-17: waypoints were in time order before
     "data.dense_brakes": (False, "stride"),  # 2026-12-17: every stride-th frame only before
+    "data.dense_pull_aways": (False, "stride"),  # 2026-12-18: as dense_brakes, for pulling away
+    "data.dense_swerves": (False, "stride"),  # 2026-12-18: as dense_brakes, for leaving the lane
     "loss.traj_first": (1.0, "traj_sigma"),  # 2026-12-17: every trajectory token weighed alike before
 }
 

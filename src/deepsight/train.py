@@ -156,12 +156,16 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                                      "config_hash": config_hash(cfg, data_fp),
                                      "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     pad = data.pad_history
-    extra = []
-    if data.dense_brakes:
-        from deepsight.data.label_stats import dense_keys
+    extra: list = []
+    for category, on in (("brake", data.dense_brakes), ("pull_away", data.dense_pull_aways),
+                         ("swerve", data.dense_swerves)):
+        if on:
+            from deepsight.data.label_stats import dense_keys
 
-        extra = dense_keys(clips, data.stride, "brake", data.labels, pad, cache=Path(cfg.paths.cache) / "dense_keys")
-        log.info("data.dense_brakes: %d braking frames between the every-%d samples added", len(extra), data.stride)
+            found = dense_keys(clips, data.stride, category, data.labels, pad, cache=Path(cfg.paths.cache) / "dense_keys")
+            log.info("data.dense_%ss: %d %s frames between the every-%d samples added", category, len(found),
+                     category, data.stride)
+            extra += found
     frames = [(clips[k.clip], k.frame) for k in select_keys(clips, data.stride, pad_history=pad, extra=extra)[0]]
     timing["clips_s"] = time.perf_counter() - t0
 

@@ -53,6 +53,12 @@ class DataConfig:
     # moving samples) and its distinct recorded states are otherwise used one in five.
     # On: eval DS 42.94 +- 3.04 over seeds 0-2 against 38.27 off, seed 0 (README, r9, r5)
     dense_brakes: bool = True
+    # the same for the frames at rest whose label pulls away (category `pull_away`): a
+    # junction's pull-away after a wait is one sample in `stride` frames of one moment
+    dense_pull_aways: bool = False
+    # the same for the frames whose label leaves the lane while the route says "follow
+    # lane" (category `swerve`: passing an obstacle, making room): 1-3 % of moving samples
+    dense_swerves: bool = False
     val_fraction: float = 0.15  # of clips, stratified by scenario type
     max_val_samples: int = 192
     batch_size: int = 8

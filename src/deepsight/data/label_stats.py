@@ -6,8 +6,10 @@ asks for something a copycat (constant velocity at the current speed) would not 
 A policy cloned from these labels can only learn a hazard response that the labels show.
 For every sample (every `--stride` frames) it counts, among moving samples (>= 2 m/s):
 `brake` (the 2 s label ends short of 0.8 x constant velocity's endpoint), `hard_brake`
-(short of 0.5 x) and `turn` (the endpoint more than 1 m to a side); among samples at rest:
-`pull_away` (the label ends more than 2 m ahead). The source is read from each clip's
+(short of 0.5 x), `turn` (the endpoint more than 1 m to a side) and `swerve` (a turn while
+the route's near command is "follow lane": leaving the lane to pass an obstacle or make
+room, not a junction turn); among samples at rest: `pull_away` (the label ends more than 2 m
+ahead). The source is read from each clip's
 meta.json: `dagger` (a trained run drove, `driver`), `dart` (noise on the executed
 control) or `clean` (the expert drove). Clips that cannot be read are counted and named.
 """
@@ -32,7 +34,8 @@ from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_sampl
 
 MOVING = 2.0  # m/s
 REST = 0.5  # m/s, as data.balance's standstill
-COUNTS = ("samples", "moving", "brake", "hard_brake", "turn", "rest", "pull_away")
+COUNTS = ("samples", "moving", "brake", "hard_brake", "turn", "swerve", "rest", "pull_away")
+FOLLOW_LANE = 4  # Bench2Drive's command LANEFOLLOW
 
 
 def clip_source(clip: Clip) -> str:
@@ -42,15 +45,24 @@ def clip_source(clip: Clip) -> str:
     return "dart" if (clip.meta.get("noise") or {}).get("enabled") else "clean"
 
 
-def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, np.ndarray]:
-    """The module docstring's categories as boolean masks [N], from speeds [N] and
-    labels (or plans) [N, T, 2]; `moving` and `rest` are the bases of the shares."""
+def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
+                command: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The module docstring's categories as boolean masks [N], from speeds [N], labels (or
+    plans) [N, T, 2] and, for `swerve`, the near commands [N] (without them no sample is
+    a swerve); `moving` and `rest` are the bases of the shares."""
     speed, wp = np.asarray(speed, float), np.asarray(waypoints, float).reshape(len(speed), -1, 2)
+    follow = np.zeros(len(speed), bool) if command is None else np.asarray(command) == FOLLOW_LANE
     cv_end = speed * dt * wp.shape[1]
     end_x, end_y = wp[:, -1, 0], wp[:, -1, 1]
     moving, rest = speed >= MOVING, speed < REST
     return {"moving": moving, "brake": moving & (end_x < 0.8 * cv_end), "hard_brake": moving & (end_x < 0.5 * cv_end),
-            "turn": moving & (np.abs(end_y) > 1.0), "rest": rest, "pull_away": rest & (end_x > 2.0)}
+            "turn": moving & (np.abs(end_y) > 1.0), "swerve": moving & (np.abs(end_y) > 1.0) & follow,
+            "rest": rest, "pull_away": rest & (end_x > 2.0)}
+
+
+def near_commands(clips: Sequence[Clip], keys: Sequence[SampleKey]) -> np.ndarray:
+    """The route's near command [N] at each key (anno `command_near`)."""
+    return np.array([int(clips[k.clip].anno(k.frame)["command_near"]) for k in keys], int)
 
 
 def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labels: str = "expert_plan",
@@ -84,13 +96,14 @@ def _dense_keys(clips: Sequence[Clip], stride: int, category: str, labels: str, 
     keys = [k for k in index_samples(clips, 1, history=0 if pad_history else WAYPOINTS * STEP)
             if (k.frame - (0 if pad_history else WAYPOINTS * STEP)) % stride]
     speed, wp = motions(builder, keys, progress=progress)
-    mask = label_masks(speed, wp)[category]
+    mask = label_masks(speed, wp, command=near_commands(clips, keys) if category == "swerve" else None)[category]
     return [k for k, m in zip(keys, mask, strict=True) if m]
 
 
-def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5) -> dict[str, int]:
-    """The module docstring's counts from speeds [N] and labels [N, T, 2]."""
-    return {"samples": len(speed), **{k: int(m.sum()) for k, m in label_masks(speed, waypoints, dt).items()}}
+def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
+                 command: np.ndarray | None = None) -> dict[str, int]:
+    """The module docstring's counts from speeds [N], labels [N, T, 2] and near commands [N]."""
+    return {"samples": len(speed), **{k: int(m.sum()) for k, m in label_masks(speed, waypoints, dt, command).items()}}
 
 
 def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int = 5,
@@ -99,21 +112,23 @@ def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int 
     builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
     keys = index_samples(clips, stride, history=0)
     speed, wp = motions(builder, keys, progress=progress)
+    command = near_commands(clips, keys)
     groups = np.array([f"{clip_source(clips[k.clip])}\t{scenario_of(clips[k.clip])}" for k in keys])
     rows = []
     for g in sorted(set(groups)):
         source, scenario = g.split("\t")
         sel = groups == g
         n_clips = sum(1 for c in clips if clip_source(c) == source and scenario_of(c) == scenario)
-        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel])})
+        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel], command=command[sel])})
     return pd.DataFrame(rows, columns=["source", "scenario", "clips", *COUNTS])
 
 
 def summarise(table: pd.DataFrame) -> pd.DataFrame:
-    """Totals per source, with the shares that matter: brake and turn per moving sample,
+    """Totals per source, with the shares that matter: brake, turn and swerve per moving sample,
     pull-away per sample at rest (in %)."""
     tot = table.groupby("source")[["clips", *COUNTS]].sum()
-    for k, base in (("brake", "moving"), ("hard_brake", "moving"), ("turn", "moving"), ("pull_away", "rest")):
+    for k, base in (("brake", "moving"), ("hard_brake", "moving"), ("turn", "moving"), ("swerve", "moving"),
+                    ("pull_away", "rest")):
         tot[f"{k}_%"] = (100 * tot[k] / tot[base].where(tot[base] > 0)).round(1)
     return tot
 
