@@ -18,9 +18,10 @@ def test_label_counts_classifies_brake_turn_and_pull_away():
     c = label_counts(speed, wp)
     assert c == {"samples": 6, "moving": 4, "brake": 2, "hard_brake": 1, "turn": 1, "swerve": 0, "rest": 2,
                  "pull_away": 1}
-    # the turn is a swerve only where the route says "follow lane" (4), not at a junction turn (1 = left)
-    assert label_counts(speed, wp, command=np.array([4, 4, 4, 4, 4, 4]))["swerve"] == 1
-    assert label_counts(speed, wp, command=np.array([4, 4, 4, 1, 4, 4]))["swerve"] == 0
+    # the turn is a swerve only where the route runs straight on (far point ahead), not at a junction turn
+    ahead = np.tile([50.0, 3.5], (6, 1))
+    assert label_counts(speed, wp, far=ahead)["swerve"] == 1
+    assert label_counts(speed, wp, far=np.where(np.arange(6)[:, None] == 3, [30.0, -30.0], ahead))["swerve"] == 0
 
 
 def test_label_table_groups_by_source_and_scenario(tmp_path):
@@ -35,7 +36,7 @@ def test_label_table_groups_by_source_and_scenario(tmp_path):
     assert table.loc["clean", "samples"] == table.loc["dagger", "samples"] == 8
     assert table.loc["clean", ["brake", "turn"]].tolist() == [0, 0]  # straight at constant speed: the copycat is right
     assert table.loc["dagger", "turn"] == 8 and table.loc["dagger", "brake"] == 0  # the arc ends 2.9 m to the side
-    assert table.loc["dagger", "swerve"] == 8  # the fixture's route command is "follow lane"
+    assert table.loc["dagger", "swerve"] == 0  # the fixture's route bends with the arc: a bend, not a swerve
     tot = summarise(table.reset_index())
     assert tot.loc["dagger", "turn_%"] == 100.0 and np.isnan(tot.loc["dagger", "pull_away_%"])  # no sample at rest
 
@@ -89,18 +90,19 @@ def test_dense_keys_are_the_braking_frames_between_the_stride_samples(tmp_path, 
         dense_keys(clips, 5, "brake", labels="future", progress=False, cache=cache)
 
 
-def test_dense_swerves_are_lane_departures_where_the_route_says_follow_lane(tmp_path):
-    """An arc whose 2 s label ends 2.9 m to the side at every frame: a swerve while the
-    near command is "follow lane" (frames 0-19), a junction turn once it says "left"."""
+def test_dense_swerves_are_lane_departures_where_the_route_runs_straight_on(tmp_path):
+    """An arc whose 2 s label ends 2.9 m to the side at every frame: a swerve while the far
+    command point lies straight ahead (frames 0-19), a bend once it follows the arc."""
     import gzip
 
     from deepsight.data.label_stats import dense_keys
 
     clip = write_clip(tmp_path, frames=60, yaw_rate=0.3)
-    for i in range(20, 60):
+    for i in range(20):
         f = clip / "anno" / f"{i:05d}.json.gz"
         a = json.loads(gzip.open(f).read())
-        a["command_near"] = 1
+        a["x_command_far"] = a["x"] + 50.0 * np.cos(a["theta"])
+        a["y_command_far"] = a["y"] + 50.0 * np.sin(a["theta"])
         with gzip.open(f, "wt") as out:
             json.dump(a, out)
     clips = find_clips(tmp_path).clips

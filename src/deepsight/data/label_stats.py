@@ -7,8 +7,9 @@ A policy cloned from these labels can only learn a hazard response that the labe
 For every sample (every `--stride` frames) it counts, among moving samples (>= 2 m/s):
 `brake` (the 2 s label ends short of 0.8 x constant velocity's endpoint), `hard_brake`
 (short of 0.5 x), `turn` (the endpoint more than 1 m to a side) and `swerve` (a turn while
-the route's near command is "follow lane": leaving the lane to pass an obstacle or make
-room, not a junction turn); among samples at rest: `pull_away` (the label ends more than 2 m
+the route runs straight on: its far command point, ~50 m ahead, within `STRAIGHT` of the
+heading; leaving the lane to pass an obstacle or make room, not a junction turn or a
+bend); among samples at rest: `pull_away` (the label ends more than 2 m
 ahead). The source is read from each clip's
 meta.json: `dagger` (a trained run drove, `driver`), `dart` (noise on the executed
 control) or `clean` (the expert drove). Clips that cannot be read are counted and named.
@@ -28,14 +29,15 @@ from deepsight.atomic import write_text_atomic
 from deepsight.cache import CacheError, stable_hash
 from deepsight.conventions import STEP, WAYPOINTS
 from deepsight.data.balance import motions
-from deepsight.data.clips import Clip, clips_fingerprint, find_clips
+from deepsight.data.clips import Clip, ClipError, clips_fingerprint, find_clips
 from deepsight.data.datamodule import scenario_of
 from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_samples
+from deepsight.geometry import to_ego
 
 MOVING = 2.0  # m/s
 REST = 0.5  # m/s, as data.balance's standstill
 COUNTS = ("samples", "moving", "brake", "hard_brake", "turn", "swerve", "rest", "pull_away")
-FOLLOW_LANE = 4  # Bench2Drive's command LANEFOLLOW
+STRAIGHT = 0.15  # |lateral / ahead| of the far command point on a route that runs straight on (~8.5 deg)
 
 
 def clip_source(clip: Clip) -> str:
@@ -46,23 +48,35 @@ def clip_source(clip: Clip) -> str:
 
 
 def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
-                command: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                far: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The module docstring's categories as boolean masks [N], from speeds [N], labels (or
-    plans) [N, T, 2] and, for `swerve`, the near commands [N] (without them no sample is
-    a swerve); `moving` and `rest` are the bases of the shares."""
+    plans) [N, T, 2] and, for `swerve`, the far command points [N, 2] in the ego frame
+    (without them no sample is a swerve); `moving` and `rest` are the bases of the shares."""
     speed, wp = np.asarray(speed, float), np.asarray(waypoints, float).reshape(len(speed), -1, 2)
-    follow = np.zeros(len(speed), bool) if command is None else np.asarray(command) == FOLLOW_LANE
+    straight = np.zeros(len(speed), bool)
+    if far is not None:
+        far = np.asarray(far, float).reshape(len(speed), 2)
+        straight = (far[:, 0] > 10.0) & (np.abs(far[:, 1]) < STRAIGHT * far[:, 0])
     cv_end = speed * dt * wp.shape[1]
     end_x, end_y = wp[:, -1, 0], wp[:, -1, 1]
     moving, rest = speed >= MOVING, speed < REST
     return {"moving": moving, "brake": moving & (end_x < 0.8 * cv_end), "hard_brake": moving & (end_x < 0.5 * cv_end),
-            "turn": moving & (np.abs(end_y) > 1.0), "swerve": moving & (np.abs(end_y) > 1.0) & follow,
+            "turn": moving & (np.abs(end_y) > 1.0), "swerve": moving & (np.abs(end_y) > 1.0) & straight,
             "rest": rest, "pull_away": rest & (end_x > 2.0)}
 
 
-def near_commands(clips: Sequence[Clip], keys: Sequence[SampleKey]) -> np.ndarray:
-    """The route's near command [N] at each key (anno `command_near`)."""
-    return np.array([int(clips[k.clip].anno(k.frame)["command_near"]) for k in keys], int)
+def far_points(builder: SampleBuilder, keys: Sequence[SampleKey]) -> np.ndarray:
+    """The far command point [N, 2] of each key in its ego frame (anno `x/y_command_far`)."""
+    out = np.zeros((len(keys), 2))
+    for i, k in enumerate(keys):
+        clip = builder.clips[k.clip]
+        a = clip.anno(k.frame)
+        try:
+            far = np.array([[float(a["x_command_far"]), float(a["y_command_far"])]])
+        except KeyError as e:
+            raise ClipError(f"{clip.path}/anno/{k.frame:05d}.json.gz: missing key {e}") from e
+        out[i] = to_ego(far, *builder.pose(clip, k.frame))[0]
+    return out
 
 
 def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labels: str = "expert_plan",
@@ -96,14 +110,14 @@ def _dense_keys(clips: Sequence[Clip], stride: int, category: str, labels: str, 
     keys = [k for k in index_samples(clips, 1, history=0 if pad_history else WAYPOINTS * STEP)
             if (k.frame - (0 if pad_history else WAYPOINTS * STEP)) % stride]
     speed, wp = motions(builder, keys, progress=progress)
-    mask = label_masks(speed, wp, command=near_commands(clips, keys) if category == "swerve" else None)[category]
+    mask = label_masks(speed, wp, far=far_points(builder, keys) if category == "swerve" else None)[category]
     return [k for k, m in zip(keys, mask, strict=True) if m]
 
 
 def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
-                 command: np.ndarray | None = None) -> dict[str, int]:
-    """The module docstring's counts from speeds [N], labels [N, T, 2] and near commands [N]."""
-    return {"samples": len(speed), **{k: int(m.sum()) for k, m in label_masks(speed, waypoints, dt, command).items()}}
+                 far: np.ndarray | None = None) -> dict[str, int]:
+    """The module docstring's counts from speeds [N], labels [N, T, 2] and far points [N, 2]."""
+    return {"samples": len(speed), **{k: int(m.sum()) for k, m in label_masks(speed, waypoints, dt, far).items()}}
 
 
 def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int = 5,
@@ -112,14 +126,14 @@ def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int 
     builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
     keys = index_samples(clips, stride, history=0)
     speed, wp = motions(builder, keys, progress=progress)
-    command = near_commands(clips, keys)
+    far = far_points(builder, keys)
     groups = np.array([f"{clip_source(clips[k.clip])}\t{scenario_of(clips[k.clip])}" for k in keys])
     rows = []
     for g in sorted(set(groups)):
         source, scenario = g.split("\t")
         sel = groups == g
         n_clips = sum(1 for c in clips if clip_source(c) == source and scenario_of(c) == scenario)
-        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel], command=command[sel])})
+        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel], far=far[sel])})
     return pd.DataFrame(rows, columns=["source", "scenario", "clips", *COUNTS])
 
 
