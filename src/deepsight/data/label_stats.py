@@ -89,7 +89,9 @@ def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labe
     path = None
     if cache is not None:
         key = stable_hash({"clips": clips_fingerprint(list(clips)), "stride": stride, "category": category,
-                           "labels": labels, "pad_history": pad_history, "moving_m_s": MOVING})
+                           "labels": labels, "pad_history": pad_history, "moving_m_s": MOVING,
+                           # the thresholds that define the category (brake's key predates this)
+                           **({"straight": STRAIGHT} if category == "swerve" else {})})
         path = Path(cache) / f"dense-{category}-{key}.json"
         if path.is_file():
             try:
