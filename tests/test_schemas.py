@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 
 from deepsight.config import ConfigError
 from deepsight.data.config import DataConfig
@@ -20,6 +21,7 @@ from tests.test_train import compose_train
     ("loss.traj_sigma=wide", "loss.traj_sigma"), ("world.frames=abc", "world.frames"),
     ("world.encoder.layers=deep", "world.encoder.layers"), ("world.encoder.pretrain.stepz=3", "world.encoder.pretrain.stepz"),
     ("data.stride=abc", "data.stride"), ("data.keyframe_gain=high", "data.keyframe_gain"), ("data.strid=3", "data.strid"),
+    ("cot.max_chars=abc", "cot.max_chars"), ("cot.chat.retries=many", "cot.chat.retries"), ("cot.enable=false", "cot.enable"),
 ])
 def test_bad_overrides_fail_at_compose_time_naming_the_key(override, key):
     with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
@@ -48,3 +50,24 @@ def test_the_data_group_is_the_record_training_reads():
     assert b2d.cameras == data.cameras and b2d.stride == data.stride  # the rest from embedded
     with pytest.raises(ConfigError, match="data.labels='plan'"):
         DataConfig.from_cfg(compose_train(["data.labels=plan"]).data)
+
+
+def test_the_cot_group_is_the_record_annotation_reads():
+    from deepsight.cot import ChatConfig, CotConfig
+    from deepsight.runinfo import run_config
+
+    cfg = compose_train([])
+    cot = CotConfig.from_dict(cfg.cot)
+    # conf/cot/adaptive.yaml sets only the cache folder; the rest are CotConfig's defaults
+    assert cot == CotConfig(cache_dir=cfg.paths.cache + "/cot") and cot.chat == ChatConfig()
+    assert isinstance(cfg.cot.chat.timeout_s, float) and list(cfg.cot.chat.history_offsets) == [20, 10, 5]
+    off = compose_train(["cot=off"])
+    assert off.cot.enabled is False and off.cot.annotator == "scene"  # typed like adaptive, switched off
+    # a disabled group's other keys change nothing: the run's identity holds only `enabled`
+    assert run_config(off)["cot"] == {"enabled": False}
+    assert run_config(compose_train(["cot=off", "cot.max_chars=10"])) == run_config(off)
+    # records from before the schema (timeout_s: 60, an int) read as the same run
+    old = run_config(cfg)
+    legacy = {**OmegaConf.to_container(cfg, resolve=True)}
+    legacy["cot"] = {**legacy["cot"], "chat": {**legacy["cot"]["chat"], "timeout_s": 60}}
+    assert run_config(legacy) == old

@@ -74,17 +74,39 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
 }
 
 
+# Keys whose type a structured config fixed after runs were recorded: a record's value is
+# read as this type (YAML's `timeout_s: 60` composed to 60 before the cot schema, 60.0 since).
+RETYPED_KEYS: dict[str, type] = {
+    "cot.chat.timeout_s": float,  # 2026-12-18: the cot group's schema (CotConfig)
+}
+
+
 def migrate(config: dict[str, Any]) -> dict[str, Any]:
-    """`config` (plain, copied) with every `ADDED_KEYS` key it lacks set to its old value."""
+    """`config` (plain, copied) with every `ADDED_KEYS` key it lacks set to its old value,
+    every `RETYPED_KEYS` value in its type, and a disabled `cot` group reduced to
+    `enabled: false` (its other keys change nothing then; before the cot schema a
+    `cot=off` config held only that key)."""
     d = copy.deepcopy(config)
+    if isinstance(d.get("cot"), dict) and d["cot"].get("enabled") is False:
+        d["cot"] = {"enabled": False}
+    for dotted, kind in RETYPED_KEYS.items():
+        node, leaf = _parent(d, dotted)
+        if isinstance(node, dict) and isinstance(node.get(leaf), (int, float)) and not isinstance(node[leaf], bool):
+            node[leaf] = kind(node[leaf])
     for dotted, (value, sibling) in ADDED_KEYS.items():
-        *parents, leaf = dotted.split(".")
-        node: Any = d
-        for k in parents:
-            node = node.get(k) if isinstance(node, dict) else None
+        node, leaf = _parent(d, dotted)
         if isinstance(node, dict) and sibling in node and leaf not in node:
             node[leaf] = copy.deepcopy(value)
     return d
+
+
+def _parent(d: dict[str, Any], dotted: str) -> tuple[Any, str]:
+    """The node holding `dotted`'s last key (None where a parent is missing), and that key."""
+    *parents, leaf = dotted.split(".")
+    node: Any = d
+    for k in parents:
+        node = node.get(k) if isinstance(node, dict) else None
+    return node, leaf
 
 
 class RunConfigError(ValueError):

@@ -6,7 +6,7 @@ config is composed, naming the key (`optim.lr=fast`), before any work.
 (`lit_module.OptimConfig`), `loss` (`model.config.LossWeights`) and `actions`
 (`model.config.ActionTokenConfig`). The groups register their own schemas where their
 records live (the data group: `deepsight.data.config`; the world group:
-`deepsight.targets.config`); importing this module
+`deepsight.targets.config`; the cot group: `deepsight.cot.pipeline.CotConfig`); importing this module
 registers every schema the training config composes (the training CLI and tests do).
 """
 
@@ -17,6 +17,7 @@ from typing import Any
 
 from hydra.core.config_store import ConfigStore
 
+import deepsight.cot.pipeline  # noqa: F401  (registers the cot group's schema)
 import deepsight.data.config  # noqa: F401  (registers the data group's schema)
 import deepsight.targets.config  # noqa: F401  (registers the world group's schemas)
 from deepsight.lit_module import OptimConfig

@@ -33,11 +33,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hydra.core.config_store import ConfigStore
 from tqdm import tqdm
 
 from deepsight.atomic import atomic_path
 from deepsight.cache import clip_fingerprint as shared_clip_fingerprint
-from deepsight.config import from_dict
+from deepsight.config import from_dict, schema_node
 from deepsight.cot.annotators import (
     Annotator,
     AnnotatorError,
@@ -379,17 +380,20 @@ def _tally(report: CotReport, records: Mapping[tuple[str, int], CotRecord]) -> N
 
 @dataclass(frozen=True)
 class CotConfig:
-    """conf/cot/*.yaml as a record. `from_dict` rejects unknown keys by name."""
+    """The `cot` config group (conf/cot/*.yaml) as a record, and its structured config:
+    each cot file starts from `cot_schema` (Hydra's ConfigStore), so the YAML holds only
+    what it sets and `cot.max_chars=abc` fails when the config is composed. `from_dict`
+    builds it from a plain mapping (unknown keys named)."""
 
-    enabled: bool = True
-    annotator: str = "scene"  # scene | chat
-    chat: ChatConfig = ChatConfig()
+    enabled: bool = True  # false: samples carry no `cot`, the model gets no CoT tokens or loss
+    annotator: str = "scene"  # scene: the embedded world's privileged scene_labels | chat: a VLM server
+    chat: ChatConfig = ChatConfig()  # an OpenAI-compatible server (the paper used Qwen3-VL-235B)
     filter: FilterConfig = FilterConfig()
-    max_chars: int = 256
-    on_reject: str = "drop"
+    max_chars: int = 256  # cap on a complex summary (the CoT target), cut at a sentence boundary
+    on_reject: str = "drop"  # drop | placeholder: what training does with rejected or failed frames
     cache_dir: str = "data/cache/cot"
-    workers: int = 1
-    history_s: float = 2.0
+    workers: int = 1  # parallel annotator calls (threads); raise it for a chat server
+    history_s: float = 2.0  # ego speed/yaw history the scene annotator reads the action from
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> CotConfig:
@@ -402,6 +406,7 @@ class CotConfig:
 
 
 ANNOTATORS = {"scene": lambda cfg: SceneLabelAnnotator(), "chat": lambda cfg: ChatAnnotator(cfg.chat)}
+ConfigStore.instance().store(group="cot", name="cot_schema", node=schema_node(CotConfig))
 
 
 def make_annotator(cfg: CotConfig) -> Annotator:
