@@ -21,6 +21,7 @@ from tests.test_train import compose_train
     ("loss.traj_sigma=wide", "loss.traj_sigma"), ("world.frames=abc", "world.frames"),
     ("world.encoder.layers=deep", "world.encoder.layers"), ("world.encoder.pretrain.stepz=3", "world.encoder.pretrain.stepz"),
     ("data.stride=abc", "data.stride"), ("data.keyframe_gain=high", "data.keyframe_gain"), ("data.strid=3", "data.strid"),
+    ("model.tiny_layers=deep", "model.tiny_layers"), ("model.cot=false", "model.cot"),
     ("cot.max_chars=abc", "cot.max_chars"), ("cot.chat.retries=many", "cot.chat.retries"), ("cot.enable=false", "cot.enable"),
 ])
 def test_bad_overrides_fail_at_compose_time_naming_the_key(override, key):
@@ -71,3 +72,21 @@ def test_the_cot_group_is_the_record_annotation_reads():
     legacy = {**OmegaConf.to_container(cfg, resolve=True)}
     legacy["cot"] = {**legacy["cot"], "chat": {**legacy["cot"]["chat"], "timeout_s": 60}}
     assert run_config(legacy) == old
+
+
+def test_the_model_group_is_the_network_record_less_the_cot_switch():
+    from dataclasses import fields
+
+    from deepsight.model.config import ModelConfig, WorldSpec
+    from deepsight.train import model_config
+
+    cfg = compose_train([])
+    # conf/model/tiny.yaml sets two keys; the rest are ModelConfig's defaults
+    assert set(cfg.model) == {f.name for f in fields(ModelConfig)} - {"cot"}
+    assert cfg.model.ego_far_route is True and cfg.model.tokenizer_cache == cfg.paths.cache + "/tokenizer"
+    assert cfg.model.tiny_hidden == ModelConfig.tiny_hidden and cfg.model.cache_vision is True
+    world = WorldSpec(mode="none")
+    assert model_config(cfg, world).model.cot is True  # from cot.enabled, the one name of the switch
+    assert model_config(compose_train(["cot=off"]), world).model.cot is False
+    qwen = compose_train(["model=qwen2_5_vl_3b"]).model
+    assert (qwen.backbone, qwen.cache_vision, qwen.ego_embedding) == ("qwen2_5_vl_3b", False, False)

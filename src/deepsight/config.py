@@ -65,11 +65,17 @@ def _nested_dataclass(t: Any) -> type | None:
     return None
 
 
-def schema_node(cls: type) -> DictConfig:
+def schema_node(cls: type, exclude: Sequence[str] = ()) -> DictConfig:
     """The structured config of dataclass `cls` for Hydra's ConfigStore: typed keys and
     defaults from the dataclass (so a YAML file holds only overrides, and a wrong type or
     an unknown key fails at compose time), writable although the dataclass may be frozen
-    (frozen records are read-only in OmegaConf, and YAML must merge into them)."""
+    (frozen records are read-only in OmegaConf, and YAML must merge into them). `exclude`:
+    fields the group does not set (another group's key fills them in the record)."""
+    if exclude:
+        hints = typing.get_type_hints(cls)
+        kept = [(f.name, hints[f.name], dataclasses.field(default=f.default, default_factory=f.default_factory))
+                for f in dataclasses.fields(cls) if f.name not in exclude]
+        cls = dataclasses.make_dataclass(cls.__name__, kept)
     node = OmegaConf.structured(cls)
 
     def thaw(c: DictConfig) -> None:

@@ -68,8 +68,7 @@ def existing_clips_fingerprint(cfg: DictConfig) -> str | None:
 
 def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
     m = OmegaConf.to_container(cfg.model, resolve=True)
-    m.pop("cache_vision", None)  # a training option, not part of the network
-    m["cot"] = bool(cfg.cot.enabled)
+    m["cot"] = bool(cfg.cot.enabled)  # the cot group's switch, not a model-group key
     return DeepSightConfig.from_dict({
         "model": m, "world": world, "actions": OmegaConf.to_container(cfg.actions, resolve=True),
         "loss": OmegaConf.to_container(cfg.loss, resolve=True)})

@@ -1,7 +1,7 @@
 """Configuration records of the DeepSight model; the Hydra YAML in conf/ mirrors them.
 
 Four records, one per Hydra group they come from: `ModelConfig` (the backbone and the
-text/image layout, conf/model/), `WorldSpec` (the world-modelling target, given by the
+text/image layout, conf/model/, whose structured config `model_schema` it is), `WorldSpec` (the world-modelling target, given by the
 target encoder, conf/world/), `ActionTokenConfig` (how waypoints become tokens) and
 `LossWeights` (Eq. 5). `DeepSightConfig` bundles them; `DeepSightConfig.from_dict` builds
 it from plain dicts (or OmegaConf nodes) and names any key it does not know.
@@ -13,7 +13,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from deepsight.config import ConfigError, from_dict, to_plain
+from hydra.core.config_store import ConfigStore
+
+from deepsight.config import ConfigError, from_dict, schema_node, to_plain
 
 BACKBONES = ("tiny", "qwen2_5_vl_3b")
 WORLD_MODES = ("features", "codes", "none")
@@ -74,9 +76,13 @@ class ModelConfig:
     # once the ego is in it, too late to slow down as the expert does.
     ego_far_route: bool = False
     prompt: str = "Drive: predict the future world, reason if needed, then plan 4 waypoints."
-    # adaptive CoT (Sec. 3.3): off = no CoT span at all
+    # adaptive CoT (Sec. 3.3): off = no CoT span at all. Set from the cot group's
+    # `cot.enabled` (train.model_config), never in the model group (its schema leaves it out)
     cot: bool = True
     max_cot_tokens: int = 48  # teacher-forced CoT is cut here (counted); generation stops here
+    # A training option, not part of the network: with a frozen tower, read its outputs
+    # from disk (deepsight.data.vision_cache) instead of recomputing them every step
+    cache_vision: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off (too large to keep)
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
@@ -248,3 +254,6 @@ class DeepSightConfig:
         if unknown:
             raise ConfigError(f"unknown config group(s) {sorted(unknown)}; expected {sorted(parts)}")
         return cls(**{k: from_dict(t, d.get(k), k) for k, t in parts.items() if k in d})
+
+
+ConfigStore.instance().store(group="model", name="model_schema", node=schema_node(ModelConfig, exclude=("cot",)))
