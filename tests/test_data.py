@@ -99,3 +99,29 @@ def test_datamodule_batches_and_keep_filter(tmp_path):
     batch = next(iter(dm.train_dataloader()))
     assert len(batch) == 4 and "waypoints" in batch[0] and "images" not in batch[0]
     assert dm.val_keys and {k.clip for k in dm.val_keys}.isdisjoint({k.clip for k in dm.train_keys})
+
+
+def test_speed_dropout_hides_the_ego_motion_of_a_fixed_share_of_training_samples(tmp_path):
+    from deepsight.data.samples import motion_dropped
+
+    write_clip(tmp_path, frames=60, yaw_rate=0.1)
+    clips = find_clips(tmp_path).clips
+    keys = index_samples(clips, 1, history=0)[:30]
+    plain = SampleBuilder(clips, CAMS, labels="future", pad_history=True, load_images=False)
+    hidden = SampleBuilder(clips, CAMS, labels="future", pad_history=True, load_images=False, speed_dropout=1.0)
+    for k in keys[:5]:
+        a, b = plain(k), hidden(k)
+        assert a["speed"] == 5.0 and b["speed"] == 0.0 and not b["acceleration"].any() and not b["past_waypoints"].any()
+        np.testing.assert_array_equal(a["waypoints"], b["waypoints"])  # the labels stay
+        np.testing.assert_array_equal(a["target_point"], b["target_point"])
+    # a fixed draw per (clip, frame): about p of the frames, the same ones every time
+    drawn = [motion_dropped(f"clip{i}", i, 0.5) for i in range(2000)]
+    assert 0.45 < np.mean(drawn) < 0.55 and drawn == [motion_dropped(f"clip{i}", i, 0.5) for i in range(2000)]
+    half = SampleBuilder(clips, CAMS, labels="future", pad_history=True, load_images=False, speed_dropout=0.5)
+    assert [half(k)["speed"] == 0.0 for k in keys] == [motion_dropped(clips[0].name, k.frame, 0.5) for k in keys]
+    # the agent's and validation's samples carry no labels and are never changed
+    live = SampleBuilder(clips, CAMS, labels="future", pad_history=True, load_images=False, speed_dropout=1.0,
+                         with_targets=False)
+    assert live(keys[0])["speed"] == 5.0
+    with pytest.raises(ValueError, match="speed_dropout"):
+        SampleBuilder(clips, CAMS, speed_dropout=1.5)

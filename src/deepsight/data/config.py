@@ -59,6 +59,11 @@ class DataConfig:
     # the same for the frames whose label leaves the lane while the route says "follow
     # lane" (category `swerve`: passing an obstacle, making room): 1-3 % of moving samples
     dense_swerves: bool = False
+    # > 0: this share of training samples (a fixed draw per frame) hide the ego's speed,
+    # acceleration and past positions (set to 0), as ChauffeurNet's past-motion dropout
+    # against the copycat policy that repeats its own motion; validation and the agent
+    # always see them. 0 = off
+    speed_dropout: float = 0.0
     val_fraction: float = 0.15  # of clips, stratified by scenario type
     max_val_samples: int = 192
     batch_size: int = 8

@@ -7,6 +7,7 @@ docs/data_format.md ("Training samples").
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -69,6 +70,13 @@ KINDS = {"vehicle": VEHICLE, "walker": WALKER}  # Bench2Drive classes; anything 
 NOT_OBSTACLES = {"traffic_light", "traffic_sign"}  # boxes nothing drives into
 
 
+def motion_dropped(clip: str, frame: int, p: float) -> bool:
+    """Whether `data.speed_dropout` hides this sample's ego motion: a fixed draw per
+    (clip, frame), the same in every epoch and run, true for a share `p` of samples."""
+    digest = hashlib.sha1(f"{clip}:{frame}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2**64 < p
+
+
 class SampleBuilder:
     """Builds the sample dict of docs/data_format.md for a (clip, frame) key.
 
@@ -101,9 +109,13 @@ class SampleBuilder:
         pad_history: bool = False,
         with_targets: bool = True,
         future_boxes: bool = False,
+        speed_dropout: float = 0.0,
     ):
         if labels not in LABELS:
             raise ValueError(f"data.labels={labels!r}: expected one of {LABELS}")
+        if not 0.0 <= speed_dropout <= 1.0:
+            raise ValueError(f"data.speed_dropout={speed_dropout}: must be in [0, 1]")
+        self.speed_dropout = speed_dropout
         self.labels, self.pad_history, self.with_targets = labels, pad_history, with_targets
         self.with_future_boxes = future_boxes
         self.clips = list(clips)
@@ -149,6 +161,12 @@ class SampleBuilder:
             "command_far": command_far,
             "past_waypoints": to_ego(past, x, y, yaw).astype(np.float32),  # [4, 2]
         }
+        if self.speed_dropout and self.with_targets and motion_dropped(clip.name, t, self.speed_dropout):
+            # the ego's own motion hidden (ChauffeurNet's past-motion dropout): the policy
+            # must read it, and whether to go, from the images instead of repeating it
+            sample["speed"] = 0.0
+            sample["acceleration"] = np.zeros(2, np.float32)
+            sample["past_waypoints"] = np.zeros_like(sample["past_waypoints"])
         if self.with_targets:
             sample["waypoints"] = self._waypoints(clip, t, a, (x, y, yaw))  # [4, 2]
         if self.with_targets and self.with_future_boxes:
