@@ -264,12 +264,24 @@ def test_manoeuvre_table_scores_the_runs_own_plans_against_its_labels(trained, s
 def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_path):
     """deepsight.drive.vision_probe: labels from the annotations, the run's own tokens, a
     held-out clip; with two clips one is held out (k % 5 == 0) and the other fitted."""
-    from deepsight.drive.vision_probe import agent_ahead, balanced_accuracy, probe
+    from deepsight.drive.vision_probe import agent_ahead, balanced_accuracy, probe, red_light
 
     assert balanced_accuracy(np.array([1.0, -1.0, 2.0]), np.array([True, False, False])) == 0.75
     assert np.isnan(balanced_accuracy(np.array([1.0]), np.array([True])))
     clip = find_clips(sim_clips).clips[0]
     assert isinstance(agent_ahead(clip, 0, 15.0), bool)
+
+    class Lit:  # one frame's annotation: the ego's light 4 m ahead, another light not for the ego
+        def __init__(self, state):
+            self.boxes = [{"class": "ego_vehicle"},
+                          {"class": "traffic_light", "affects_ego": False, "distance": 2.0, "state": "green"},
+                          {"class": "traffic_light", "affects_ego": True, "distance": 4.0, "state": state}]
+
+        def anno(self, frame):
+            return {"bounding_boxes": self.boxes}
+
+    assert red_light(Lit("red"), 0, 6.0) is True and red_light(Lit("green"), 0, 6.0) is False
+    assert red_light(Lit("red"), 0, 3.0) is None and red_light(Lit("yellow"), 0, 6.0) is None
     with one_thread():
         r = probe(trained, sim_clips, cache_dir=tmp_path / "vision", progress=False)
     assert r["clips"] == 2 and r["train_samples"] > 0 and r["test_samples"] > 0
