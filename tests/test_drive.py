@@ -282,6 +282,23 @@ def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_pat
 
     assert red_light(Lit("red"), 0, 6.0) is True and red_light(Lit("green"), 0, 6.0) is False
     assert red_light(Lit("red"), 0, 3.0) is None and red_light(Lit("yellow"), 0, 6.0) is None
+    # a malformed annotation is named, not skipped
+    import gzip
+    import json
+    import shutil
+
+    from deepsight.data.clips import ClipError
+
+    broken = tmp_path / "broken"
+    shutil.copytree(sim_clips, broken)
+    first = sorted(p for p in broken.iterdir() if p.is_dir())[0]
+    f = first / "anno" / "00000.json.gz"
+    a = json.loads(gzip.open(f).read())
+    a.pop("bounding_boxes")
+    with gzip.open(f, "wt") as out:
+        json.dump(a, out)
+    with one_thread(), pytest.raises(ClipError, match="00000.json.gz: cannot read the 'light' label"):
+        probe(trained, broken, cache_dir=tmp_path / "vision", progress=False, target="light")
     with one_thread():
         r = probe(trained, sim_clips, cache_dir=tmp_path / "vision", progress=False)
     assert r["clips"] == 2 and r["train_samples"] > 0 and r["test_samples"] > 0

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from deepsight.data.clips import Clip, find_clips
+from deepsight.data.clips import Clip, ClipError, find_clips
 from deepsight.data.samples import index_samples
 from deepsight.data.vision_cache import VisionFeatureCache
 from deepsight.geometry import to_ego
@@ -91,7 +91,10 @@ def probe(run: str | Path, clips_root: str | Path | None = None, ahead: float = 
     x, y, held, skipped = [], [], [], 0
     for k in keys:
         c = clips[k.clip]
-        v = label(c, k.frame, ahead)
+        try:
+            v = label(c, k.frame, ahead)
+        except (KeyError, IndexError, TypeError, ValueError) as e:
+            raise ClipError(f"{c.path}/anno/{k.frame:05d}.json.gz: cannot read the {target!r} label ({e!r})") from e
         if v is None:
             skipped += 1
             continue
