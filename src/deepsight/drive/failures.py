@@ -1,0 +1,152 @@
+"""Where an evaluation's points go: how each route ended, read from its record, its
+`trace.jsonl` and its `predictions.jsonl`.
+
+    python -m deepsight.drive.failures EVAL_DIR [EVAL_DIR ...] [--csv FILE] [--routes]
+
+Each route gets one outcome, the first that applies:
+
+- `success`: Bench2Drive's success (completed, no infraction but minimum speed);
+- `completed`: completed, with infractions;
+- `blocked_collision`: "Agent got blocked" after a collision (the world stops a hit traffic
+  vehicle for good and the ego never reverses, so a collision usually ends the route);
+- `blocked_go` / `blocked_creep` / `blocked_hold`: blocked with no collision, by what the
+  plans said at rest over the final stretch at rest (the most frequent of: the 2 s
+  waypoint more than `GO_M` ahead; between `HOLD_M` and `GO_M`, which the follower holds
+  at rest; within `HOLD_M`);
+- `deviated`: left the route; `other`: any other failed status (named in `status`).
+
+`rest_go_%` is the share of the replans at rest after the first collision whose plan
+goes (ends more than `GO_M` ahead): a plan that drives on into what it hit. Routes
+without a trace or predictions (another agent, an older folder) still get an outcome
+from the record where it suffices; what could not be read is counted in `unread`, never
+dropped.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from deepsight.atomic import write_text_atomic
+from deepsight.data.label_stats import show
+from deepsight.metrics.bench2drive import is_success, scenario_type
+from deepsight.sim.replay import ReplayError, find_routes, read_jsonl
+
+COLLISIONS = ("collisions_vehicle", "collisions_layout", "collisions_pedestrian")
+REST_MPS = 0.5  # below this the ego is at rest (as label_stats' standstill)
+GO_M, HOLD_M = 2.0, 0.5  # the 2 s waypoint's distance ahead that pulls away / holds
+OUTCOMES = ("success", "completed", "blocked_collision", "blocked_go", "blocked_creep", "blocked_hold",
+            "deviated", "other")
+COLUMNS = ["eval", "route_id", "scenario", "outcome", "status", "first_collision", "collision_t",
+           "rest_replans", "rest_go_%", "unread"]
+
+
+def plan_kind(waypoints: Sequence[Sequence[float]]) -> str:
+    """go | creep | hold, from how far ahead the plan's last waypoint lies."""
+    ahead = float(waypoints[-1][0]) if len(waypoints) else 0.0
+    return "go" if ahead > GO_M else "creep" if ahead > HOLD_M else "hold"
+
+
+def first_collision(trace: list[dict]) -> tuple[str | None, float | None]:
+    """The kind (vehicle | layout | pedestrian) and time of the first collision in a trace."""
+    for row in trace:
+        for inf in row.get("infractions") or []:
+            if inf.get("key") in COLLISIONS:
+                return str(inf["key"]).removeprefix("collisions_"), float(row["t"])
+    return None, None
+
+
+def _final_rest(preds: list[dict]) -> list[dict]:
+    """The replans of the last stretch at rest (empty when the route ends moving)."""
+    out: list[dict] = []
+    for p in preds:
+        out = out + [p] if float(p.get("speed", 0.0)) < REST_MPS else []
+    return out
+
+
+def route_outcome(rec: dict[str, Any], metric_dir: Path) -> dict[str, Any]:
+    """One row of the module docstring's table for one route record."""
+    trace_f, preds_f = metric_dir / "trace.jsonl", metric_dir / "predictions.jsonl"
+    trace = read_jsonl(trace_f) if trace_f.is_file() else None
+    preds = read_jsonl(preds_f) if preds_f.is_file() else None
+    unread = [f.name for f, rows in ((trace_f, trace), (preds_f, preds)) if rows is None]
+    kind, t_col = first_collision(trace) if trace is not None else (None, None)
+    if trace is None and any(rec["infractions"].get(k) for k in COLLISIONS):
+        kind = "unknown (no trace)"
+    rest = [p for p in preds or [] if t_col is not None and float(p["t"]) >= t_col and float(p["speed"]) < REST_MPS]
+    go = [plan_kind(p["waypoints"]) == "go" for p in rest]
+    status = str(rec["status"])
+    if is_success(rec):
+        outcome = "success"
+    elif status in ("Completed", "Perfect"):
+        outcome = "completed"
+    elif "blocked" in status:
+        if kind is not None:
+            outcome = "blocked_collision"
+        elif preds is None:
+            outcome = "other"
+        else:
+            kinds = [plan_kind(p["waypoints"]) for p in _final_rest(preds)]
+            top = max(("go", "creep", "hold"), key=kinds.count) if kinds else "go"
+            outcome = f"blocked_{top}"
+    elif "deviated" in status:
+        outcome = "deviated"
+    else:
+        outcome = "other"
+    return {"route_id": rec["route_id"], "scenario": scenario_type(rec), "outcome": outcome, "status": status,
+            "first_collision": kind, "collision_t": t_col, "rest_replans": len(rest),
+            "rest_go_%": round(100.0 * float(np.mean(go)), 1) if go else None, "unread": ",".join(unread)}
+
+
+def failure_table(eval_dirs: Sequence[str | Path]) -> pd.DataFrame:
+    """One row per route of every evaluation folder (the module docstring's columns)."""
+    rows = []
+    for d in eval_dirs:
+        d = Path(d)
+        for _, rec in find_routes(d):
+            rows.append({"eval": d.name, **route_outcome(rec, d / "metric" / str(rec.get("save_name")))})
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def summarise(table: pd.DataFrame) -> pd.DataFrame:
+    """Routes per outcome for each evaluation folder (every outcome a column, zeros kept)."""
+    counts = pd.crosstab(table["eval"], table["outcome"]).reindex(columns=list(OUTCOMES), fill_value=0)
+    counts["routes"] = counts.sum(axis=1)
+    after = table[table["outcome"] == "blocked_collision"]
+    rest, go = after.groupby("eval")["rest_replans"].sum(), after.assign(
+        n_go=after["rest_replans"] * after["rest_go_%"].fillna(0) / 100).groupby("eval")["n_go"].sum()
+    counts["rest_go_%"] = (100 * go / rest.where(rest > 0)).round(1).reindex(counts.index)
+    counts["unread"] = table.groupby("eval")["unread"].apply(lambda s: int((s != "").sum()))
+    return counts.reset_index()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deepsight.drive.failures", description=__doc__.split("\n\n")[0])
+    ap.add_argument("eval_dirs", nargs="+", type=Path, help="evaluation folders (python -m deepsight.evaluate out=...)")
+    ap.add_argument("--csv", type=Path, help="write the per-route table here")
+    ap.add_argument("--routes", action="store_true", help="print the per-route table too")
+    ap.add_argument("--by-scenario", action="store_true", help="print routes per (scenario, outcome) too")
+    a = ap.parse_args(argv)
+    try:
+        table = failure_table(a.eval_dirs)
+    except ReplayError as e:
+        raise SystemExit(f"error: {e}") from e
+    if a.routes:
+        show(table, None)
+    if a.by_scenario:
+        show(pd.crosstab([table["eval"], table["scenario"]], table["outcome"]).reset_index(), None)
+    show(summarise(table), None, f"outcomes as in `python -m deepsight.drive.failures --help`; "
+                                  f"rest_go_%: replans at rest after a collision whose plan ends > {GO_M} m ahead")
+    if a.csv:
+        write_text_atomic(a.csv, table.to_csv(index=False))
+        print(f"wrote {a.csv} (one row per route)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
