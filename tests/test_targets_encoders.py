@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from transformers import DINOv3ViTConfig, DINOv3ViTModel
 
-from deepsight.targets import build_target_encoder, world_spec
+from deepsight.targets import build_target_encoder, world_target_config
 from deepsight.targets.base import ConfigError
 from deepsight.targets.dinov3 import DinoV3EncoderConfig, DinoV3Target
 from deepsight.targets.views import ViewConfig
@@ -187,7 +187,7 @@ def test_no_clips_to_pretrain_on_names_the_folder(tmp_path):
 @pytest.mark.parametrize("name, enc_cls", [("dinov3", DinoV3EncoderConfig), ("vae", VQVAEConfig)])
 def test_world_yaml_mirrors_the_dataclasses(tmp_path, name, enc_cls):
     cfg = compose_world(f"world={name}", f"paths.root={tmp_path}")
-    spec = world_spec(cfg.world)
+    spec = world_target_config(cfg.world)
     assert spec.name == name and spec.cache_dir == Path(cfg.paths.cache) / "targets"
     assert spec.view == ViewConfig()  # every view default is the yaml's
     expected = dataclasses.replace(enc_cls(), pretrain=dataclasses.replace(enc_cls().pretrain,
@@ -201,10 +201,10 @@ def test_world_config_errors_name_the_key(tmp_path):
 
     d = OmegaConf.to_container(base, resolve=True)
     with pytest.raises(ConfigError, match=r"world.encoder: unknown key\(s\) \['layer'\]"):
-        world_spec({**d, "encoder": {**d["encoder"], "layer": 3}})
+        world_target_config({**d, "encoder": {**d["encoder"], "layer": 3}})
     with pytest.raises(ConfigError, match="world.mode='latent'"):
-        world_spec({**d, "mode": "latent"})
+        world_target_config({**d, "mode": "latent"})
     with pytest.raises(ConfigError, match="world.encoder.kind='vqvae' does not fit world.mode='features'"):
-        world_spec({**d, "encoder": {**d["encoder"], "kind": "vqvae"}})
+        world_target_config({**d, "encoder": {**d["encoder"], "kind": "vqvae"}})
     with pytest.raises(ConfigError, match="world.frames=7"):
-        world_spec({**d, "frames": 7})
+        world_target_config({**d, "frames": 7})

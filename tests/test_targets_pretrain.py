@@ -15,7 +15,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from deepsight.data.clips import find_clips
-from deepsight.targets import build_target_encoder, pretrain, world_spec
+from deepsight.targets import build_target_encoder, pretrain, world_target_config
 from deepsight.targets.dinov3 import DinoPretrainConfig, DinoV3EncoderConfig, DinoV3Target
 from deepsight.targets.pretrain import (
     _vehicle_cells,
@@ -140,7 +140,7 @@ def test_encoder_is_pretrained_once_then_reused(tmp_path, clip_root, caplog, mon
         enc = build_target_encoder(cfg.world, progress=False)
     assert "pretraining it now" in caplog.text and "python -m deepsight.targets.pretrain world=dinov3" in caplog.text
     assert enc.tokens_per_frame == 5 and enc.dim == 32
-    out = encoder_dir(world_spec(cfg.world), find_clips(clip_root).clips)
+    out = encoder_dir(world_target_config(cfg.world), find_clips(clip_root).clips)
     report = json.loads((out / "report.json").read_text())
     assert len(report["history"]) == 6 and report["loss_curve"] and report["clips"] == 3
     assert set(report["probe"]["tasks"]) == {"vehicles_in_view", "road_bend"}
@@ -159,13 +159,13 @@ def test_encoder_is_pretrained_once_then_reused(tmp_path, clip_root, caplog, mon
 def test_encoder_key_follows_data_and_config(tmp_path, tmp_path_factory):
     root = tmp_path_factory.mktemp("keyclips")
     write_clip(root, route=0, frames=25, seed=0)
-    spec = world_spec(world(tmp_path, root, *TINY_DINO).world)
+    spec = world_target_config(world(tmp_path, root, *TINY_DINO).world)
     key = encoder_dir(spec, find_clips(root).clips)
-    assert encoder_dir(world_spec(world(tmp_path, root, *TINY_DINO, "world.encoder.batch_size=7").world),
+    assert encoder_dir(world_target_config(world(tmp_path, root, *TINY_DINO, "world.encoder.batch_size=7").world),
                        find_clips(root).clips) == key  # encode batching does not change weights
-    assert encoder_dir(world_spec(world(tmp_path, root, *TINY_DINO, "world.encoder.pretrain.steps=7").world),
+    assert encoder_dir(world_target_config(world(tmp_path, root, *TINY_DINO, "world.encoder.pretrain.steps=7").world),
                        find_clips(root).clips) != key
-    assert encoder_dir(world_spec(world(tmp_path, root, *TINY_DINO, "world.source=bev_semantic").world),
+    assert encoder_dir(world_target_config(world(tmp_path, root, *TINY_DINO, "world.source=bev_semantic").world),
                        find_clips(root).clips) != key
     write_clip(root, route=1, frames=25, seed=1)
     assert encoder_dir(spec, find_clips(root).clips) != key

@@ -28,7 +28,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from deepsight.data.clips import find_clips
-from deepsight.targets import build_target_encoder, world_spec
+from deepsight.targets import build_target_encoder, world_target_config
 from deepsight.targets.cache import WorldTargets
 from deepsight.targets.dinov3 import DinoV3Target
 from deepsight.targets.vqvae import VQVAE, VQVAETarget
@@ -116,7 +116,7 @@ def run(world_cfg: Any, samples: int, clips_dir: Path | None = None, trained: bo
         workdir: Path | None = None) -> BenchResult:
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         tmp = Path(tmp)
-        spec = world_spec(world_cfg)
+        spec = world_target_config(world_cfg)
         if spec.mode == "none":
             raise SystemExit("world=none has no targets to benchmark")
         if clips_dir is None:  # embedded-world clips, 60 frames each: 40 samples with 2 s of future

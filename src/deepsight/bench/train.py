@@ -21,6 +21,7 @@ import torch
 
 from deepsight.model.config import DeepSightConfig, ModelConfig, WorldSpec
 from deepsight.model.deepsight import DeepSightModel
+from deepsight.model.world_objective import world_objective
 
 # world spec and CoT of the paper rows benchmarked (T, D of the embedded target encoders)
 ROWS = {
@@ -54,11 +55,9 @@ def samples(cfg: DeepSightConfig, n: int, seed: int = 0) -> list[dict]:
              "waypoints": np.array([[3, 0], [6, 0.2], [9, 0.5], [12, 1.0]], np.float32),
              "past_waypoints": -np.array([[3, 0], [6, 0], [9, 0], [12, 0]], np.float32),
              "cot": COT if i % 4 == 0 else None}  # ~25% complex frames, as annotated clips show
-        ws = cfg.world
-        if ws.mode == "features":
-            s["world_target"] = torch.randn(ws.frames, ws.tokens_per_frame, ws.dim)
-        elif ws.mode == "codes":
-            s["world_target"] = torch.randint(0, ws.codebook_size, (ws.frames, ws.tokens_per_frame))
+        target = world_objective(cfg.world).fake_target(random=True)
+        if target is not None:
+            s["world_target"] = target
         out.append(s)
     return out
 

@@ -109,12 +109,10 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
 def first_token(model: torch.nn.Module, processor: Any, sample: dict[str, Any]) -> float | None:
     """The expected x (metres) of the first waypoint `model` generates for `sample`, read
     teacher-forced (labels in, CoT placeholder); None for the codes world."""
-    w = model.cfg.world
-    if w.mode == "codes":
+    if model.world.generates:  # the codes world: the trajectory reads the generated codes
         return None
-    s = {**sample, "cot": None}
-    if w.mode == "features":  # the feature targets enter only the loss, never the input
-        s["world_target"] = torch.zeros(w.frames, w.tokens_per_frame, w.dim)
+    # the feature targets enter only the loss, never the input
+    s = {**sample, "cot": None, "world_target": model.world.fake_target()}
     with torch.no_grad():
         logits = model(processor([s], targets=True)).traj_logits[0, 0]  # [K] over the action block
     xy = model.actions.coordinates()

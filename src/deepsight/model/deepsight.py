@@ -12,6 +12,10 @@ query positions. From the last hidden states:
   in training and generated one by one at inference, L_world = CE over them;
 - CoT and trajectory: LM cross-entropy over their tokens (Sec. 3.4).
 
+The world switch (features, codes, none) acts through one object, `self.world`
+(`deepsight.model.world_objective`): its prompt tokens, embedding writes, loss and
+generated span; this module holds no branch on the mode.
+
 L = lambda_traj L_traj + lambda_cot L_cot + lambda_world L_world (Eq. 5), each term also
 returned alone. `predict` prefills once and decodes greedily with the KV cache, following
 the grammar [codes] [CoT or placeholder] actions end (see `_grammar`).
@@ -42,16 +46,10 @@ from transformers import (
 
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig, ModelConfig
-from deepsight.model.processor import (
-    IGNORE,
-    KIND_CODE,
-    KIND_COT,
-    KIND_TRAJ,
-    DeepSightProcessor,
-    ModelBatch,
-)
+from deepsight.model.processor import DeepSightProcessor, ModelBatch
 from deepsight.model.text import ego_dim
 from deepsight.model.tokenizer import TokenIds, build_tokenizer
+from deepsight.model.world_objective import IGNORE, KIND_COT, KIND_TRAJ, world_objective
 
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -235,12 +233,8 @@ class DeepSightModel(nn.Module):
             raise ValueError(f"tokenizer has {self.ids.vocab_size} tokens but the backbone only {rows} embedding "
                              "rows: build both with DeepSightModel.from_config")
         hidden = vlm.config.text_config.hidden_size
-        w = cfg.world
-        if w.mode == "features":
-            # Q_world: one learnable token per (frame, target token), same scale as the embeddings
-            q = torch.randn(w.frames, w.tokens_per_frame, hidden) * 0.02
-            self.world_queries = nn.Parameter(q.to(vlm.dtype))  # [F, T, H]
-            self.world_head = nn.Linear(hidden, w.dim).to(vlm.dtype)  # Eq. 2's projection to the targets
+        self.world = world_objective(cfg.world)  # what world=... adds: tokens, loss, decoding
+        self.world.attach(self, hidden, vlm.dtype)
         if cfg.model.ego_embedding:  # the ego numbers -> the <|ego_state|> token's embedding
             self.ego_mlp = nn.Sequential(nn.Linear(ego_dim(cfg.model.ego_far_route), hidden), nn.SiLU(),
                                          nn.Linear(hidden, hidden)).to(vlm.dtype)
@@ -317,9 +311,7 @@ class DeepSightModel(nn.Module):
             raise ValueError(f"batch has {int(image_mask.sum())} image tokens but {image_embeds.shape[0]} "
                              "image embeddings")
         x = x.masked_scatter(image_mask, image_embeds.to(x.dtype))
-        if self.cfg.world.mode == "features":
-            q = self.world_queries.reshape(1, -1, x.shape[-1]).expand(x.shape[0], -1, -1)  # [B, F*T, H]
-            x = x.masked_scatter((input_ids == self.ids.world_query).unsqueeze(-1), q.to(x.dtype))
+        x = self.world.embed(self, x, input_ids)
         if self.cfg.model.ego_embedding:
             if batch.ego is None:
                 raise ValueError("model.ego_embedding is on but the batch has no ego vectors: build it with "
@@ -349,7 +341,7 @@ class DeepSightModel(nn.Module):
         x = self._embed(batch, batch.input_ids, image_embeds)
         pos = self._positions(batch.input_ids, batch.mm_token_type_ids, batch.image_grid_thw, batch.attention_mask)
         h = self._llm(x, pos, batch.attention_mask).last_hidden_state  # [B, L, H]
-        B, w = batch.batch_size, self.cfg.world
+        B = batch.batch_size
 
         # position i predicts token i+1: logits only where the next token is a target
         target, kind = batch.labels[:, 1:], batch.label_kind[:, 1:]
@@ -376,14 +368,10 @@ class DeepSightModel(nn.Module):
 
         traj_logits = logits[is_action].view(B, -1, logits.shape[-1])[..., a0: a0 + na]  # [B, A, K]
         cot_logits = logits[kind == KIND_COT] if self.cfg.model.cot else None
-        world_pred = code_logits = None
-        if w.mode == "features":
-            world_pred = self.world_head(h[batch.query_mask].view(B, w.frames, w.tokens_per_frame, -1))
-            losses["world"] = F.mse_loss(world_pred.float(), batch.world_target.float())
-        elif w.mode == "codes":
-            c0 = self.ids.code_first
-            code_logits = logits[kind == KIND_CODE].view(B, w.num_tokens, -1)[..., c0: c0 + self.ids.code_count]
-            losses["world"] = ce[kind == KIND_CODE].mean()
+        world_loss, world_pred, code_logits = self.world.loss(self, h, batch.query_mask, batch.world_target,
+                                                              logits, ce, kind)
+        if world_loss is not None:
+            losses["world"] = world_loss
         lw = self.cfg.loss
         weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world}
         loss = sum(weight[k] * v for k, v in losses.items())
@@ -411,16 +399,13 @@ class DeepSightModel(nn.Module):
         parsed spans. Unconstrained, every choice is free and malformed spans are caught
         when parsed. `force_cot` True / False forces the CoT open / its placeholder (the
         latency benchmark's "CoT always / never"); None lets the model decide."""
-        ids, m, w, out = self.ids, self.cfg.model, self.cfg.world, _Parsed()
+        ids, m, out = self.ids, self.cfg.model, _Parsed()
         masks = self._grammar_masks()
 
         def choose(name: str) -> _Choose:
             return _Choose(masks[name] if constrained else None)
 
-        if w.mode == "codes":
-            for _ in range(w.num_tokens):  # the VQ baseline: one token per code, before all else
-                out.codes.append((yield choose("code")))
-            yield _Force(ids.code_end)
+        out.codes = yield from self.world.grammar(ids, choose, _Force)  # the codes world's span first
         if m.cot:
             if force_cot is None:
                 t = yield choose("cot_open")
@@ -438,7 +423,7 @@ class DeepSightModel(nn.Module):
                     yield _Force(ids.think_end)
             elif t != ids.cot_none:
                 out.error = f"CoT span must open with <think> or <|cot_none|>, got token {t}"
-        if m.cot or w.mode == "codes":  # otherwise <|traj_start|> ends the prompt
+        if m.cot or self.world.generates:  # otherwise <|traj_start|> ends the prompt
             yield _Force(ids.traj_start)
         for i in range(self.actions.tokens_per_trajectory):
             out.traj.append((yield choose(f"action_{i % self.actions.per_waypoint}")))
@@ -463,8 +448,7 @@ class DeepSightModel(nn.Module):
                            "cot_body": mask(text + [ids.think_end])}
             for i in range(self.actions.per_waypoint):
                 self._masks[f"action_{i}"] = mask(self.actions.allowed_ids(i))
-            if self.cfg.world.mode == "codes":
-                self._masks["code"] = mask(range(ids.code_first, ids.code_first + ids.code_count))
+            self._masks.update({k: mask(v) for k, v in self.world.masks(ids).items()})
         return self._masks
 
     def _prompt(self, batch: ModelBatch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -511,15 +495,12 @@ class DeepSightModel(nn.Module):
         targets are ignored) and on processor(samples, targets=False) batches. `timing`,
         when given, receives the seconds spent in prefill (vision tower included when the
         batch has pixels) and decode, and the decode steps. `force_cot`: see `_grammar`."""
-        B, w = batch.batch_size, self.cfg.world
+        B = batch.batch_size
         t0 = time.perf_counter()
         d = self._prefill(batch, image_embeds)
         t1 = time.perf_counter()
         steps = 0
-        world = None
-        if w.mode == "features":
-            q = d.hidden[d.prompt_ids == self.ids.world_query]  # [B * F * T, H]
-            world = self.world_head(q.view(B, w.frames, w.tokens_per_frame, -1))
+        world = self.world.read(self, d.hidden, d.prompt_ids)  # [B, F, T, D] (features) or None
         grammars = [self._grammar(constrained, force_cot) for _ in range(B)]
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
@@ -567,15 +548,9 @@ class DeepSightModel(nn.Module):
 
     def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None) -> Prediction:
         """Parsed spans -> Prediction; any malformed span is a failure with the fallback."""
-        w, ids = self.cfg.world, self.ids
-        codes = None
-        error = p.error
-        if w.mode == "codes":
-            c = torch.tensor(p.codes) - ids.code_first
-            bad = (c < 0) | (c >= ids.code_count)
-            if bad.any() and error is None:
-                error = f"world span: {int(bad.sum())} of {w.num_tokens} tokens are not codes"
-            codes = c.masked_fill(bad, -1).view(w.frames, w.tokens_per_frame)
+        ids = self.ids
+        codes, world_error = self.world.finish(ids, p.codes)
+        error = p.error or world_error
         # a broken codes/CoT span fails the whole generation, like a broken trajectory
         dec = self.actions.fail(speed, error) if error else self.actions.decode(p.traj, speed, ids.vocab_size)
         cot = self.tokenizer.decode(p.cot) if p.cot is not None else None

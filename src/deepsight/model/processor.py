@@ -37,13 +37,18 @@ from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig
 from deepsight.model.text import ego_text, ego_vector
 from deepsight.model.tokenizer import TokenIds
+from deepsight.model.world_objective import (
+    IGNORE,
+    KIND_CODE,
+    KIND_COT,
+    KIND_NONE,
+    KIND_TRAJ,
+    world_objective,
+)
 
 PATCH, MERGE, TEMPORAL = 14, 2, 2  # Qwen2.5-VL's vision tower
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
-IGNORE = -100
-# label_kind values: which loss a target token feeds
-KIND_NONE, KIND_COT, KIND_TRAJ, KIND_CODE = 0, 1, 2, 3
 
 
 class SampleError(ValueError):
@@ -117,6 +122,7 @@ class DeepSightProcessor:
         self.tok = tokenizer
         self.ids = TokenIds.resolve(tokenizer, cfg)
         self.actions = ActionTokenizer(cfg.actions, self.ids.action_first, self.ids.traj_end)
+        self.world = world_objective(cfg.world)
         m = cfg.model
         self.tokens_per_image = (m.image_height // (PATCH * MERGE)) * (m.image_width // (PATCH * MERGE))
         self._text = {s: self._encode(s) for s in (m.prompt, " cameras:", " history:")}
@@ -129,7 +135,7 @@ class DeepSightProcessor:
     # -- one sample -------------------------------------------------------------------
     def _sequence(self, s: dict[str, Any], targets: bool) -> dict[str, Any]:
         """Token ids, modality types, labels and bookkeeping of one sample."""
-        m, w, ids = self.cfg.model, self.cfg.world, self.ids
+        m, ids = self.cfg.model, self.ids
         name = f"sample {s.get('clip', '?')}:{s.get('frame', '?')}"
         seq: list[tuple[list[int], int, int, bool]] = []  # (ids, mm type, label kind, labelled)
 
@@ -154,15 +160,13 @@ class DeepSightProcessor:
             raise SampleError(f"{name}: {e}") from e
         add(self._encode(ego) + ([ids.ego_state] if m.ego_embedding else []))
         prompt_len = None  # set where generation starts
-        if w.mode == "features":
-            add([ids.world_start] + [ids.world_query] * w.num_tokens + [ids.world_end])
-        elif w.mode == "codes":
-            add([ids.code_start])
+        world_target = self._world_target(s, name) if targets and self.world.has_target else None
+        add(self.world.prompt_tokens(ids))
+        if self.world.generates:
             prompt_len = _count(seq)
-            if targets:
-                codes = self._codes(s, name)
-                add([ids.code_first + c for c in codes], kind=KIND_CODE, labelled=True)
-                add([ids.code_end])
+        if targets:
+            for tokens, kind, labelled in self.world.target_segments(ids, world_target):
+                add(tokens, kind=kind, labelled=labelled)
         truncated = clipped = 0
         if m.cot:
             prompt_len = prompt_len if prompt_len is not None else _count(seq)
@@ -198,6 +202,7 @@ class DeepSightProcessor:
             "truncated": truncated,
             "clipped": clipped,
             "budget": _budget(seq, ids),
+            "world_target": world_target,
             "ego": ego_vector(*values, far) if m.ego_embedding else None,
         }
 
@@ -215,17 +220,14 @@ class DeepSightProcessor:
                               f"model.history_frames={self.cfg.model.history_frames}")
         return imgs.shape[0] + self.cfg.model.history_frames
 
-    def _codes(self, s: dict[str, Any], name: str) -> list[int]:
-        w = self.cfg.world
+    def _world_target(self, s: dict[str, Any], name: str) -> torch.Tensor:
+        """The sample's `world_target`, checked by the world objective."""
         if "world_target" not in s:
-            raise SampleError(f"{name}: key 'world_target' missing (world.mode=codes)")
-        c = torch.as_tensor(np.asarray(s["world_target"]))
-        if tuple(c.shape) != (w.frames, w.tokens_per_frame) or c.is_floating_point():
-            raise SampleError(f"{name}: key 'world_target' must be int [{w.frames}, {w.tokens_per_frame}] "
-                              f"codes, got {c.dtype} {tuple(c.shape)}")
-        if c.min() < 0 or c.max() >= w.codebook_size:
-            raise SampleError(f"{name}: key 'world_target' has codes outside [0, {w.codebook_size})")
-        return c.reshape(-1).tolist()
+            raise SampleError(f"{name}: key 'world_target' missing (world.mode={self.world.mode})")
+        error = self.world.target_error(s["world_target"])
+        if error is not None:
+            raise SampleError(f"{name}: {error}")
+        return self.world.target_tensor(s["world_target"])
 
     def _pixels(self, s: dict[str, Any], name: str) -> torch.Tensor:
         """All images of a sample (cameras, then history) -> patches [n * H/14 * W/14, 1176]."""
@@ -299,25 +301,9 @@ class DeepSightProcessor:
                                            for s in samples])
             batch.clipped_waypoints = sum(q["clipped"] for q in seqs)
             batch.cot_truncated = sum(q["truncated"] for q in seqs)
-            if self.cfg.world.mode != "none":
-                batch.world_target = self._world_targets(samples)
+            if self.world.has_target:
+                batch.world_target = torch.stack([q["world_target"] for q in seqs])
         return batch
-
-    def _world_targets(self, samples: Sequence[dict[str, Any]]) -> torch.Tensor:
-        w = self.cfg.world
-        out = []
-        for s in samples:
-            name = f"sample {s.get('clip')}:{s.get('frame')}"
-            if "world_target" not in s:
-                raise SampleError(f"{name}: key 'world_target' missing (world.mode={w.mode})")
-            t = torch.as_tensor(np.asarray(s["world_target"]))
-            if w.mode == "features":
-                if tuple(t.shape) != (w.frames, w.tokens_per_frame, w.dim) or not t.is_floating_point():
-                    raise SampleError(f"{name}: key 'world_target' must be float [{w.frames}, "
-                                      f"{w.tokens_per_frame}, {w.dim}], got {t.dtype} {tuple(t.shape)}")
-                t = t.float()
-            out.append(t.long() if w.mode == "codes" else t)
-        return torch.stack(out)
 
     def token_budget(self, sample: dict[str, Any]) -> dict[str, int]:
         """Tokens of one training sequence by component: vision (image tokens and their

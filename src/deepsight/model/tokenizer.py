@@ -25,6 +25,7 @@ from deepsight.atomic import atomic_path
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig
 from deepsight.model.text import tokenizer_corpus
+from deepsight.model.world_objective import world_objective
 
 TOKENIZER_VERSION = 2  # bump when the corpus or the training recipe changes
 
@@ -36,10 +37,8 @@ MARKERS = ("<|world_start|>", "<|world_query|>", "<|world_end|>", "<|code_start|
 
 def special_tokens(cfg: DeepSightConfig) -> list[str]:
     """Every token the model needs beyond plain text, in a fixed order."""
-    toks = [PAD, EOS, *VISION, *MARKERS, *ActionTokenizer(cfg.actions).token_strings()]
-    if cfg.world.mode == "codes":
-        toks += [f"<|code_{i}|>" for i in range(cfg.world.codebook_size)]
-    return toks
+    return [PAD, EOS, *VISION, *MARKERS, *ActionTokenizer(cfg.actions).token_strings(),
+            *world_objective(cfg.world).token_strings()]
 
 
 @dataclass(frozen=True)
@@ -84,7 +83,7 @@ class TokenIds:
             return ids[0]
 
         acts = ActionTokenizer(cfg.actions).token_strings()
-        codes = [f"<|code_{i}|>" for i in range(cfg.world.codebook_size or 0)] if cfg.world.mode == "codes" else []
+        codes = world_objective(cfg.world).token_strings()
         names = ("pad", "eos", "vision_start", "vision_end", "image_pad", "video_pad", "world_start",
                  "world_query", "world_end", "code_start", "code_end", "think_start", "think_end",
                  "cot_none", "traj_start", "traj_end", "ego_state")

@@ -26,7 +26,7 @@ from deepsight.targets.cache import (
     WorldTargets,
     clip_fingerprint,
 )
-from deepsight.targets.config import WorldSpec, world_spec
+from deepsight.targets.config import WorldTargetConfig, world_target_config
 from deepsight.targets.dinov3 import DinoV3Target
 from deepsight.targets.views import TargetViews, ViewConfig, ViewError
 from deepsight.targets.vqvae import VQVAETarget
@@ -35,8 +35,8 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "CacheError", "ConfigError", "DinoV3Target", "PrepareStats", "TargetEncoder", "TargetViews",
-    "TensorStore", "VQVAETarget", "ViewConfig", "ViewError", "WorldSpec", "WorldTargets",
-    "build_target_encoder", "build_world_targets", "clip_fingerprint", "world_spec",
+    "TensorStore", "VQVAETarget", "ViewConfig", "ViewError", "WorldTargetConfig", "WorldTargets",
+    "build_target_encoder", "build_world_targets", "clip_fingerprint", "world_target_config",
 ]
 
 
@@ -50,7 +50,7 @@ def build_target_encoder(cfg: Any, progress: bool = True) -> TargetEncoder | Non
     """
     from deepsight.targets.pretrain import ensure_encoder  # heavy (training code): on demand
 
-    spec = cfg if isinstance(cfg, WorldSpec) else world_spec(cfg)
+    spec = cfg if isinstance(cfg, WorldTargetConfig) else world_target_config(cfg)
     if spec.mode == "none":
         return None
     enc = spec.encoder
@@ -67,7 +67,7 @@ def build_target_encoder(cfg: Any, progress: bool = True) -> TargetEncoder | Non
 def build_world_targets(cfg: Any, theta_offset: float = 0.0, progress: bool = True) -> WorldTargets | None:
     """Encoder + view + cache folder from the `world` config; None for world=none.
     `theta_offset` is data.theta_offset (Bench2Drive's theta is a compass heading)."""
-    spec = world_spec(cfg, theta_offset=theta_offset)
+    spec = world_target_config(cfg, theta_offset=theta_offset)
     encoder = build_target_encoder(spec, progress=progress)
     if encoder is None:
         return None

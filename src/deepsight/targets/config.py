@@ -25,8 +25,9 @@ VIEW_KEYS = ("frames", "start", "view", "source", "bev", "fill")
 
 
 @dataclass(frozen=True)
-class WorldSpec:
-    """One world-target setting: what to encode (view), with what (encoder), cached where."""
+class WorldTargetConfig:
+    """The `world` group parsed: what the world targets show (view), which encoder makes
+    them, cached where. (The model's side, what it predicts, is `deepsight.model.WorldSpec`.)"""
 
     name: str
     mode: str  # features | codes | none
@@ -35,12 +36,12 @@ class WorldSpec:
     cache_dir: Path | None
 
 
-def world_spec(cfg: Any, theta_offset: float = 0.0) -> WorldSpec:
+def world_target_config(cfg: Any, theta_offset: float = 0.0) -> WorldTargetConfig:
     """Parse the `world` node (DictConfig or dict). `theta_offset` is data.theta_offset."""
     d = dict(to_plain(cfg) or {})
     name, mode = d.pop("name", None), d.pop("mode", None)
     if mode == "none":
-        return WorldSpec(str(name), "none", None, None, None)
+        return WorldTargetConfig(str(name), "none", None, None, None)
     if mode not in MODES:
         raise ConfigError(f"world.mode={mode!r}: must be one of {sorted(MODES) + ['none']}")
     kind, enc_cls = MODES[mode]
@@ -55,7 +56,7 @@ def world_spec(cfg: Any, theta_offset: float = 0.0) -> WorldSpec:
     if enc.get("kind", kind) != kind:
         raise ConfigError(f"world.encoder.kind={enc.get('kind')!r} does not fit world.mode={mode!r} "
                           f"(expects {kind!r})")
-    return WorldSpec(str(name), mode, view, from_dict(enc_cls, enc, "world.encoder"), cache_dir)
+    return WorldTargetConfig(str(name), mode, view, from_dict(enc_cls, enc, "world.encoder"), cache_dir)
 
 
 def _schema(name: str, mode: str, encoder: type | None) -> type:

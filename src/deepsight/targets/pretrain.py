@@ -41,7 +41,7 @@ from deepsight.conventions import EMERGENCY_CLASS, VEHICLE
 from deepsight.data.clips import Clip, find_clips
 from deepsight.targets.base import IMAGENET_MEAN, IMAGENET_STD, resize_batch, stable_hash
 from deepsight.targets.cache import clip_fingerprint
-from deepsight.targets.config import WorldSpec, world_spec
+from deepsight.targets.config import WorldTargetConfig, world_target_config
 from deepsight.targets.dinov3 import DinoHead, DinoV3EncoderConfig, DinoV3Target
 from deepsight.targets.views import TargetViews, ViewConfig, ViewError
 from deepsight.targets.vqvae import VQVAE, VQVAEConfig, VQVAETarget, images_to_input
@@ -51,7 +51,7 @@ DONE = "report.json"  # written last: a folder without it is not a finished enco
 COLLECT = "python -m deepsight.sim.collect"
 
 
-def command(spec: WorldSpec) -> str:
+def command(spec: WorldTargetConfig) -> str:
     return f"python -m deepsight.targets.pretrain world={spec.name}"
 
 
@@ -464,7 +464,7 @@ def vq_eval(target: VQVAETarget, images: np.ndarray, train_images: np.ndarray) -
 
 # ----------------------------------------------------------------------------- cache + entry
 
-def encoder_dir(spec: WorldSpec, clips: list[Clip]) -> Path:
+def encoder_dir(spec: WorldTargetConfig, clips: list[Clip]) -> Path:
     """`<cache_dir>/encoders/<kind>-<key>`: key = encoder config + image source + data."""
     enc, view = spec.encoder, spec.view
     key = stable_hash({"arch": enc.arch(), "images": view.image_settings(),
@@ -472,7 +472,7 @@ def encoder_dir(spec: WorldSpec, clips: list[Clip]) -> Path:
     return spec.cache_dir / "encoders" / f"{enc.kind}-{key}"
 
 
-def ensure_encoder(spec: WorldSpec, force: bool = False, progress: bool = True) -> Path:
+def ensure_encoder(spec: WorldTargetConfig, force: bool = False, progress: bool = True) -> Path:
     """The cached encoder folder for this config and data, pretraining it if needed."""
     enc = spec.encoder
     clips = scan_clips(enc.pretrain.clips, spec.view.camera)
@@ -490,7 +490,7 @@ def ensure_encoder(spec: WorldSpec, force: bool = False, progress: bool = True) 
     return out
 
 
-def pretrain(spec: WorldSpec, clips: list[Clip], out: Path, progress: bool = True) -> dict[str, Any]:
+def pretrain(spec: WorldTargetConfig, clips: list[Clip], out: Path, progress: bool = True) -> dict[str, Any]:
     """Train, evaluate, and write the encoder folder atomically. Returns the report."""
     enc, p = spec.encoder, spec.encoder.pretrain
     t0 = time.perf_counter()
@@ -583,7 +583,7 @@ def summary(report: dict[str, Any]) -> str:
 
 def main(cfg: Any) -> None:
     # a primary config with a data group (train.yaml) gives Bench2Drive's compass offset
-    spec = world_spec(cfg.world, theta_offset=float(OmegaConf.select(cfg, "data.theta_offset", default=0.0)))
+    spec = world_target_config(cfg.world, theta_offset=float(OmegaConf.select(cfg, "data.theta_offset", default=0.0)))
     if spec.mode == "none":
         raise SystemExit("world=none has no target encoder to pretrain (choose world=dinov3 or world=vae)")
     if spec.encoder.pretrained:
