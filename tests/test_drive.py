@@ -235,14 +235,18 @@ def _at_frame(obs, frame):
 
 def test_manoeuvre_table_scores_the_runs_own_plans_against_its_labels(trained, sim_clips):
     """deepsight.drive.manoeuvres: per source, split and category, real plans of the run."""
-    from deepsight.data.label_stats import label_masks
-    from deepsight.drive.manoeuvres import COLUMNS, manoeuvre_table
+    from deepsight.drive.manoeuvres import COLUMNS, categories, manoeuvre_table
 
     with one_thread():
         table = manoeuvre_table(trained, sim_clips, per_group=3, progress=False)
+        by_light = manoeuvre_table(trained, sim_clips, per_group=1, progress=False, by_light=25.0)
     assert list(table.columns) == COLUMNS and not table.empty
     assert set(table.split) <= {"train", "val"}  # the run's own clips: split as its training split them
-    assert set(table.source) == {"clean"} and set(table.category) <= {"brake", "hard_brake", "turn", "pull_away"}
+    assert set(table.source) == {"clean"} and set(table.light) == {"any"}
+    assert set(table.category) <= {"brake", "hard_brake", "turn", "pull_away", "wait"}
+    # split by the light: the same samples in all, each group of a light state
+    assert set(by_light.light) <= {"red", "green", "none"} and "none" in set(by_light.light)
+    assert table[table.category == "wait"][["label/cv", "plan/cv"]].isna().all().all()
     assert (table.samples <= 3).all() and table["reproduced_%"].between(0, 100).all()
     # the first generated waypoint, teacher-forced: a token's expected x, near constant velocity's scale
     ratios = table[table.category.isin(["brake", "hard_brake"])]
@@ -256,7 +260,8 @@ def test_manoeuvre_table_scores_the_runs_own_plans_against_its_labels(trained, s
     keys = index_samples(clips, 5, history=0)
     speed = np.array([b.motion(k)[0] for k in keys])
     wp = np.stack([b.motion(k)[1] for k in keys])
-    counts = {c: int(m.sum()) for c, m in label_masks(speed, wp).items()}
+    counts = {c: int(m.sum()) for c, m in categories(speed, wp).items()}
+    assert counts["wait"] == counts["rest"] - counts["pull_away"]
     for cat, n in table.groupby("category").samples.sum().items():
         assert n <= counts[cat]
 

@@ -1,9 +1,12 @@
 """What a trained run reproduces of what its labels teach, open loop: on the samples whose
-label brakes, brakes hard, turns or pulls away (`deepsight.data.label_stats`' categories),
-does the run's own plan do the same? Per clip source (clean, DART, DAgger) and per the
-run's split (train / val, as its training split the clips; `other` for clips it never saw).
+label brakes, brakes hard, turns, pulls away or waits (`deepsight.data.label_stats`'
+categories; `wait`: at rest and not pulling away), does the run's own plan do the same?
+Per clip source (clean, DART, DAgger) and per the run's split (train / val, as its
+training split the clips; `other` for clips it never saw); with `--by-light M`, also per
+the state of the ego's traffic light within M m (red, green, none): a run that pulls
+away at rest as often at a red light as at a green one has not learned when to go.
 
-    python -m deepsight.drive.manoeuvres RUN [CLIPS] [--per-group 40] [--csv FILE]
+    python -m deepsight.drive.manoeuvres RUN [CLIPS] [--per-group 40] [--by-light 25] [--csv FILE]
 
 A plan reproduces a label's category when it falls in the same category by the same
 thresholds (a turn: to the same side). `plan/cv` and `label/cv` are the mean 2 s endpoints
@@ -36,12 +39,21 @@ from deepsight.data.clips import find_clips
 from deepsight.data.datamodule import split_clips
 from deepsight.data.label_stats import clip_source, label_masks, show
 from deepsight.data.samples import SampleBuilder, index_samples
+from deepsight.drive.vision_probe import red_light
 from deepsight.model.run import load_run
 
-CATEGORIES = ("brake", "hard_brake", "turn", "pull_away")
-COLUMNS = ["source", "split", "category", "samples", "reproduced_%", "label/cv", "plan/cv", "first label/cv",
-           "first tf/cv"]
+CATEGORIES = ("brake", "hard_brake", "turn", "pull_away", "wait")
+COLUMNS = ["source", "split", "light", "category", "samples", "reproduced_%", "label/cv", "plan/cv",
+           "first label/cv", "first tf/cv"]
+LIGHTS = {True: "red", False: "green", None: "none"}
+
+
+def categories(speed: np.ndarray, waypoints: np.ndarray) -> dict[str, np.ndarray]:
+    """label_stats' masks plus `wait`: at rest, and not pulling away."""
+    m = label_masks(speed, waypoints)
+    return {**m, "wait": m["rest"] & ~m["pull_away"]}
 RATIOS = ("brake", "hard_brake")  # categories whose endpoints are compared with constant velocity's
+MOVING = ("brake", "hard_brake", "turn")  # categories of moving samples (at rest, cv's distance is 0)
 
 
 def _splits(clips: list, results: dict, root: Path) -> list[str]:
@@ -56,8 +68,9 @@ def _splits(clips: list, results: dict, root: Path) -> list[str]:
 
 
 def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_group: int = 40,
-                    progress: bool = True) -> pd.DataFrame:
-    """One row per (source, split, category) with the module docstring's columns."""
+                    progress: bool = True, by_light: float | None = None) -> pd.DataFrame:
+    """One row per (source, split, light, category) with the module docstring's columns
+    (light "any" unless `by_light` gives the distance in metres)."""
     loaded = load_run(run)
     inp = loaded.inputs
     data_cfg = (loaded.results.get("config") or {}).get("data") or {}
@@ -71,9 +84,11 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
                             theta_offset=float(inp.get("theta_offset", 0.0)), pad_history=True)
     keys = index_samples(clips, 5, history=0)
     speed, wp = motions(motion, keys, progress=progress)
-    masks = label_masks(speed, wp)
+    masks = categories(speed, wp)
     split = _splits(clips, loaded.results, root)
-    group = np.array([f"{clip_source(clips[k.clip])}\t{split[k.clip]}" for k in keys])
+    light = [LIGHTS[red_light(clips[k.clip], k.frame, by_light)] if by_light is not None else "any" for k in keys]
+    group = np.array([f"{clip_source(clips[k.clip])}\t{split[k.clip]}\t{lt}" for k, lt in zip(keys, light,
+                                                                                             strict=True)])
     rows, jobs = [], []
     for g in sorted(set(group)):
         for cat in CATEGORIES:
@@ -92,15 +107,15 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
                     first.append(first_token(loaded.model, loaded.processor, sample))
             bar.update(1)
         plan = np.stack(plans)
-        got = label_masks(speed[idx], plan)[cat]
+        got = categories(speed[idx], plan)[cat]
         if cat == "turn":  # the same side, not any side
             got &= np.sign(plan[:, -1, 1]) == np.sign(wp[idx, -1, 1])
         cv = np.maximum(speed[idx] * 0.5 * wp.shape[1], 1e-6)
-        source, sp = g.split("\t")
-        rows.append({"source": source, "split": sp, "category": cat, "samples": len(idx),
+        source, sp, lt = g.split("\t")
+        rows.append({"source": source, "split": sp, "light": lt, "category": cat, "samples": len(idx),
                      "reproduced_%": round(100 * float(got.mean()), 1),
-                     "label/cv": round(float((wp[idx, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None,
-                     "plan/cv": round(float((plan[:, -1, 0] / cv).mean()), 2) if cat != "pull_away" else None,
+                     "label/cv": round(float((wp[idx, -1, 0] / cv).mean()), 2) if cat in MOVING else None,
+                     "plan/cv": round(float((plan[:, -1, 0] / cv).mean()), 2) if cat in MOVING else None,
                      **_first_columns(first, wp[idx], speed[idx], loaded.model)})
     bar.close()
     return pd.DataFrame(rows, columns=COLUMNS)
@@ -137,11 +152,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("run", help="a run folder or .ckpt (deepsight.model.load_run)")
     p.add_argument("clips", nargs="?", default=None, help="a clips folder (default: the run's data.clips)")
     p.add_argument("--per-group", type=int, default=40, help="samples per (source, split, category)")
+    p.add_argument("--by-light", type=float, default=None, metavar="M",
+                   help="also split by the ego's traffic light within M m: red, green, none")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.add_argument("--csv", type=Path, default=None, help="also write the table here")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    show(manoeuvre_table(a.run, a.clips, a.per_group), a.csv)
+    show(manoeuvre_table(a.run, a.clips, a.per_group, by_light=a.by_light), a.csv)
     return 0
 
 
