@@ -14,6 +14,7 @@ defaults:
   - cot: adaptive
   - trainer: cpu
   - logger: default
+  - callbacks: default
   - size: small  # small (the laptop recipe) | demo (make demo)
   - _self_
 

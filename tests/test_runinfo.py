@@ -13,7 +13,8 @@ from tests.test_train import compose_train
 def test_neutral_keys_and_moved_paths_keep_the_hash():
     base = compose_train(["+ablation=full"])
     same = compose_train(["+ablation=full", "name=other", "threads=1", "logger=csv", "paths.root=/elsewhere",
-                          "trainer.enable_progress_bar=false", "data.num_workers=2", "overwrite=true"])
+                          "trainer.enable_progress_bar=false", "data.num_workers=2", "overwrite=true",
+                          "~callbacks.lr_monitor", "callbacks.checkpoint.save_top_k=2"])
     assert config_hash(base) == config_hash(same)
     assert run_config(same)["world"]["cache_dir"] == "${paths.cache}/targets"  # not /elsewhere/data/cache/targets
     assert config_diff(base, same) == []

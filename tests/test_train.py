@@ -181,3 +181,33 @@ def test_cli_multirun_sweeps_rows_and_seeds(tmp_path, sim_clips):
     assert sorted(recs) == ["baseline/seed0", "baseline/seed1", "no_wm_no_cot/seed0", "no_wm_no_cot/seed1"]
     assert {r["seed"] for r in recs.values()} == {0, 1} and all(r["global_step"] == 2 for r in recs.values())
     assert recs["baseline/seed0"]["hydra"]["choices"]["ablation"] == "baseline"
+
+
+def test_loggers_and_callbacks_are_built_from_their_groups(tmp_path):
+    """conf/logger and conf/callbacks: `_target_` nodes, instantiated into the run folder."""
+    from lightning.pytorch.callbacks import (
+        EarlyStopping,
+        LearningRateMonitor,
+        ModelCheckpoint,
+        TQDMProgressBar,
+    )
+    from lightning.pytorch.loggers import CSVLogger
+
+    from deepsight.train import build_callbacks, build_loggers
+
+    cfg = compose_train(["+ablation=full"])
+    quiet = build_callbacks(cfg.callbacks, tmp_path, progress_bar=False)
+    assert [type(c) for c in quiet] == [ModelCheckpoint, LearningRateMonitor]
+    assert Path(quiet[0].dirpath) == tmp_path / "checkpoints" and quiet[0].monitor == "val/l2_avg"
+    assert TQDMProgressBar in {type(c) for c in build_callbacks(cfg.callbacks, tmp_path, progress_bar=True)}
+    more = compose_train(["~callbacks.lr_monitor", "callbacks.checkpoint.dirpath=" + str(tmp_path / "elsewhere"),
+                          "+callbacks.early={_target_: lightning.pytorch.callbacks.EarlyStopping, monitor: val/l2_avg}"])
+    built = build_callbacks(more.callbacks, tmp_path, progress_bar=False)
+    assert [type(c) for c in built] == [ModelCheckpoint, EarlyStopping]
+    assert Path(built[0].dirpath) == tmp_path / "elsewhere"  # a dirpath set in the config is kept
+    csv_only = compose_train(["logger=csv"])
+    assert csv_only.logger.wandb is None and cfg.logger.wandb.mode in ("offline", "online", "disabled")
+    loggers = build_loggers(csv_only.logger, tmp_path, "x-seed0", {})
+    assert [type(lg) for lg in loggers] == [CSVLogger] and Path(loggers[0].log_dir) == tmp_path / "csv"
+    with pytest.raises(Exception, match="callbacks.nope"):
+        compose_train(["callbacks.nope.monitor=x"])

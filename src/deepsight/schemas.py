@@ -42,6 +42,7 @@ class TrainConfig:
     cot: Any = None
     trainer: Any = None
     logger: Any = None
+    callbacks: Any = None
 
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)

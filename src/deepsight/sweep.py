@@ -170,8 +170,9 @@ def log_eval(cfg: DictConfig, spec: TableSpec, row: Row, routes: str, entry: dic
 
 def run_trained(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     runs = Path(cfg.paths.runs)
-    group = [f"logger.wandb.group={wandb_group(spec, row)}", f"logger.wandb.tags=[{spec.name}]"]  # neutral keys
-    tcfg = compose("train", overrides=[*spec.run_overrides(row, int(cfg.seed)), *path_overrides(cfg), *group])
+    tcfg = compose("train", overrides=[*spec.run_overrides(row, int(cfg.seed)), *path_overrides(cfg)])
+    if tcfg.logger.get("wandb") is not None:  # the W&B group and tags: neutral keys (the run is the same)
+        tcfg.logger.wandb.group, tcfg.logger.wandb.tags = wandb_group(spec, row), [spec.name]
     if tcfg.name != row.run:
         raise SweepError(f"conf/ablation/{row.run}.yaml sets name={tcfg.name!r}: a row's run must be named as its "
                          "ablation file (the reports look runs up by that name)")

@@ -19,8 +19,9 @@ import hydra
 import lightning as L
 import numpy as np
 import torch
-from lightning.pytorch.callbacks import LearningRateMonitor, ModelCheckpoint, TQDMProgressBar
-from lightning.pytorch.loggers import CSVLogger, WandbLogger
+from hydra.utils import instantiate
+from lightning.pytorch.callbacks import Callback, ModelCheckpoint, ProgressBar
+from lightning.pytorch.loggers import CSVLogger, Logger, WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
@@ -118,6 +119,41 @@ def keep_earlier_csv(csv_dir: Path) -> Path | None:
     kept = current.rename(csv_dir / f"metrics.{n}.csv")
     log.info("kept the earlier attempt's metrics as %s", kept)
     return kept
+
+def build_loggers(nodes: DictConfig | None, run_dir: Path, run_name: str, config: dict[str, Any]) -> list[Logger]:
+    """The `logger` group's loggers (null entries skipped), all saving into `run_dir`."""
+    loggers: list[Logger] = []
+    for node in (nodes or {}).values():
+        if node is None:
+            continue
+        extra: dict[str, Any] = {}
+        if str(node.get("_target_", "")).endswith("WandbLogger"):
+            # offline also keeps Lightning from trying to upload checkpoints
+            extra = {"name": run_name, "config": config, "offline": node.get("mode") == "offline"}
+        # partial, then called: `config` is also instantiate's own first parameter
+        logger = instantiate(node, _convert_="all", _partial_=True)(save_dir=str(run_dir), **extra)
+        if isinstance(logger, CSVLogger):
+            keep_earlier_csv(Path(logger.log_dir))
+        loggers.append(logger)
+    return loggers
+
+
+def build_callbacks(nodes: DictConfig | None, run_dir: Path, progress_bar: bool) -> list[Callback]:
+    """The `callbacks` group's callbacks (null entries skipped); a ModelCheckpoint without a
+    dirpath writes into <run>/checkpoints; progress bars only when `progress_bar`."""
+    callbacks: list[Callback] = []
+    for node in (nodes or {}).values():
+        if node is None:
+            continue
+        extra = {}
+        if str(node.get("_target_", "")).endswith("ModelCheckpoint") and node.get("dirpath") is None:
+            extra = {"dirpath": run_dir / "checkpoints"}
+        cb = instantiate(node, _convert_="all", **extra)
+        if isinstance(cb, ProgressBar) and not progress_bar:
+            continue
+        callbacks.append(cb)
+    return callbacks
+
 
 def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     """Train one configuration into `run_dir` (default: the Hydra job's output dir)."""
@@ -244,23 +280,11 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     lit = DeepSightLitModule(config_record(model.cfg), tokenizer_record(model.tokenizer, model.cfg),
                              OptimConfig(**cfg.optim), total_steps=int(trainer_cfg.get("max_steps", -1)),
                              inputs=inputs, model=model)
-    loggers: list[Any] = []
-    if cfg.logger.csv:
-        keep_earlier_csv(run_dir / "csv")
-        loggers.append(CSVLogger(save_dir=str(run_dir), name="csv", version=""))
-    wandb_logger = None
-    if cfg.logger.wandb.enabled:
-        wandb_logger = WandbLogger(project=cfg.logger.wandb.project, name=f"{cfg.name}-seed{cfg.seed}",
-                                   save_dir=str(run_dir), offline=cfg.logger.wandb.mode == "offline",
-                                   mode=cfg.logger.wandb.mode, group=cfg.logger.wandb.get("group"),
-                                   tags=list(cfg.logger.wandb.get("tags") or []), job_type="train",
-                                   config=OmegaConf.to_container(cfg, resolve=True))
-        loggers.append(wandb_logger)
-    ckpt = ModelCheckpoint(dirpath=run_dir / "checkpoints", save_last=True, save_top_k=1,
-                           monitor="val/l2_avg", mode="min", filename="best")
-    callbacks = [ckpt, LearningRateMonitor(logging_interval="step")]
-    if trainer_cfg.get("enable_progress_bar", True):
-        callbacks.append(TQDMProgressBar(refresh_rate=10))  # Rich's bar misbehaves in cluster logs
+    loggers = build_loggers(cfg.logger, run_dir, f"{cfg.name}-seed{cfg.seed}",
+                            OmegaConf.to_container(cfg, resolve=True))
+    wandb_logger = next((lg for lg in loggers if isinstance(lg, WandbLogger)), None)
+    callbacks = build_callbacks(cfg.callbacks, run_dir, bool(trainer_cfg.get("enable_progress_bar", True)))
+    ckpt = next((cb for cb in callbacks if isinstance(cb, ModelCheckpoint)), None)
     trainer = L.Trainer(**trainer_cfg, default_root_dir=str(run_dir), logger=loggers or False, callbacks=callbacks)
 
     resume = None
@@ -289,7 +313,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "resumed_from": resume,
         "start_step": lit.start_step,
         "checkpoint": str(last),
-        "best_checkpoint": str(ckpt.best_model_path or ""),
+        "best_checkpoint": str(ckpt.best_model_path or "") if ckpt else "",
         "decode_failures": lit.decode_failures,  # why generations were malformed, on the last validation
         "parameters": model.count_parameters(),
         "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
