@@ -90,3 +90,19 @@ def test_the_model_group_is_the_network_record_less_the_cot_switch():
     assert model_config(compose_train(["cot=off"]), world).model.cot is False
     qwen = compose_train(["model=qwen2_5_vl_3b"]).model
     assert (qwen.backbone, qwen.cache_vision, qwen.ego_embedding) == ("qwen2_5_vl_3b", False, False)
+
+
+@pytest.mark.parametrize("config", ["evaluate", "collect"])
+def test_the_sim_group_is_the_world_record(config):
+    """conf/sim starts from WorldConfig (sim_schema): defaults from the record, typed keys."""
+    from dataclasses import asdict
+
+    from deepsight.config import compose
+    from deepsight.sim.world import WorldConfig
+
+    sim = OmegaConf.to_container(compose(config).sim, resolve=True)
+    assert sim == asdict(WorldConfig())
+    assert compose(config, ["sim.blocked_s=30"]).sim.blocked_s == 30.0
+    for override, key in (("sim.hz=fast", "sim.hz"), ("sim.blocked=3", "sim.blocked")):
+        with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
+            compose(config, [override])

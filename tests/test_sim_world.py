@@ -204,8 +204,3 @@ def test_scripted_agent_hook() -> None:
     assert steps == 30 and agent.step == 30 and w.ego_speed == 0.0
 
 
-def test_sim_config_mirrors_world_config() -> None:
-    import yaml
-
-    conf = yaml.safe_load((ROOT / "conf" / "sim" / "default.yaml").read_text())
-    assert WorldConfig.from_dict(conf) == WorldConfig()  # same keys, same defaults

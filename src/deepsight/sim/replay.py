@@ -117,7 +117,9 @@ def default_configs() -> tuple[WorldConfig, SensorConfig]:
     (the code defaults where the conf folder is absent, e.g. an installed package)."""
     sim = CONF_DIR / "sim" / "default.yaml"
     sens = CONF_DIR / "sensors" / "default.yaml"
-    world = WorldConfig.from_dict(yaml.safe_load(sim.read_text()), where=str(sim)) if sim.is_file() else WorldConfig()
+    # the sim file holds only overrides of WorldConfig's defaults (its `defaults` list names the schema)
+    over = {k: v for k, v in (yaml.safe_load(sim.read_text()) or {}).items() if k != "defaults"} if sim.is_file() else {}
+    world = WorldConfig.from_dict(over, where=str(sim))
     sensors = SensorConfig.from_dict(yaml.safe_load(sens.read_text())) if sens.is_file() else SensorConfig()
     return world, sensors
 

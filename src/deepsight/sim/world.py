@@ -39,7 +39,9 @@ from typing import Any
 import numpy as np
 from highway_env.road.lane import StraightLane
 from highway_env.road.road import LaneIndex
+from hydra.core.config_store import ConfigStore
 
+from deepsight.config import schema_node
 from deepsight.geometry import box_corners, wrap_angle
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.actors import SIZES, ActorInfo, Ego, FastRoad, Prop, Traffic, Walker
@@ -98,7 +100,9 @@ FIXED_COLORS = {EMERGENCY: (235, 235, 235), WALKER: (60, 90, 150), CONE: (0, 120
 
 @dataclass
 class WorldConfig:
-    """Simulation and evaluation settings (mirrored by conf/sim/default.yaml)."""
+    """Simulation and evaluation settings: the `sim` group's structured config (`sim_schema`,
+    registered below), so conf/sim/*.yaml hold only overrides and `sim.hz=fast` fails when
+    the config is composed."""
 
     hz: float = 10.0  # agent steps per second (Bench2Drive's comfort script assumes 10 Hz logs)
     substeps: int = 2  # physics steps per agent step (20 Hz, as CARLA)
@@ -771,3 +775,6 @@ def scene_labels(w: World, snap: Snapshot) -> dict:
     details["ego_speed"] = round(w.ego_speed, 2)
     details["speed_limit"] = float(w.route_limits[min(i, len(w.route_limits) - 1)])
     return {"scenario": w.route.scenario, "cues": cues, "details": details}
+
+
+ConfigStore.instance().store(group="sim", name="sim_schema", node=schema_node(WorldConfig))
