@@ -1,8 +1,12 @@
-"""Golden figures: refactors keep behaviour exactly (same seed, same drive, same record).
+"""Golden figures: refactors keep behaviour exactly (same seed, same drive, same record,
+same model losses and tokens).
 
-The fingerprints in tests/golden/drives.json were recorded before code moved; a change
-that alters any of them changes what the world does or how it is scored. Regenerate
-only for an intended behaviour change, and say so in the commit:
+The fingerprints in tests/golden/ were recorded before code moved. drives.json: a change
+that alters one changes what the world does or how it is scored. model.json: a tiny
+random-weight model per world objective (features, codes, none), its losses on a fixed
+batch before and after a few optimiser steps (to 1e-5 relative: float sums may reorder)
+and its greedy tokens (exact); a change there changes what the model learns or says.
+Regenerate only for an intended behaviour change, and say so in the commit:
 
     python -m tests.test_golden --write
 """
@@ -14,13 +18,20 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+import torch
+
 from deepsight.evaluate import drive
 from deepsight.sim.agents import ConstantSpeedAgent, ExpertAgent
 from deepsight.sim.routes import load_routes
 from deepsight.sim.world import World
-from tests.conftest import ROOT
+from tests.conftest import ROOT, one_thread
+from tests.test_model_common import make_sample, tiny_model
 
 GOLDEN = Path(__file__).parent / "golden" / "drives.json"
+GOLDEN_MODEL = GOLDEN.with_name("model.json")
+WORLDS = ("features", "codes", "none")
+STEPS = 3
 AGENTS = {"expert": ExpertAgent, "constant_speed": ConstantSpeedAgent}
 ROUTES = ("HardBreakRoute", "ParkedObstacleTwoWays", "SignalizedJunctionLeftTurn")
 MAX_STEPS = 400
@@ -49,6 +60,40 @@ def test_drives_match_the_golden_fingerprints():
         assert got[key] == want[key], key
 
 
+def model_fingerprint(world: str, tmp: Path) -> dict:
+    """Losses before and after STEPS AdamW steps on 4 fixed samples, then greedy tokens."""
+    with one_thread():  # one reduction order: the figures do not depend on the core count
+        model = tiny_model(tmp, world=world)
+        b = model.make_processor()([make_sample(i, model.cfg) for i in range(4)])
+        opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=3e-3)
+        model.train()
+        losses = []
+        for _ in range(STEPS + 1):
+            out = model(b)
+            losses.append({k: float(v.detach()) for k, v in sorted(out.losses.items())})
+            opt.zero_grad()
+            out.loss.backward()
+            opt.step()
+        preds = model.eval().predict(b)
+    return {"losses": losses, "tokens": [p.tokens for p in preds], "reasons": [p.reason for p in preds]}
+
+
+@pytest.mark.parametrize("world", WORLDS)
+def test_model_matches_the_golden_fingerprint(world, tmp_path):
+    assert GOLDEN_MODEL.is_file(), f"{GOLDEN_MODEL} is missing: python -m tests.test_golden --write"
+    want = json.loads(GOLDEN_MODEL.read_text())[world]
+    got = model_fingerprint(world, tmp_path)
+    assert got["tokens"] == want["tokens"] and got["reasons"] == want["reasons"]
+    for step, (g, w) in enumerate(zip(got["losses"], want["losses"], strict=True)):
+        assert g.keys() == w.keys(), step
+        assert g == pytest.approx(w, rel=1e-5), f"step {step}"
+
+
 if __name__ == "__main__" and "--write" in sys.argv:
+    import tempfile
+
     GOLDEN.write_text(json.dumps(fingerprints(), indent=1, sort_keys=True) + "\n")
-    print(f"wrote {GOLDEN}")
+    with tempfile.TemporaryDirectory() as tmp:
+        GOLDEN_MODEL.write_text(json.dumps({w: model_fingerprint(w, Path(tmp) / w) for w in WORLDS},
+                                           indent=1, sort_keys=True) + "\n")
+    print(f"wrote {GOLDEN} and {GOLDEN_MODEL}")
