@@ -74,7 +74,7 @@ def test_outcomes_per_route(eval_dir: Path) -> None:
     t = failure_table([eval_dir]).set_index("route_id")
     assert t["outcome"].to_dict() == {
         "RouteScenario_1_rep0": "success", "RouteScenario_2_rep0": "blocked_collision",
-        "RouteScenario_3_rep0": "blocked_creep", "RouteScenario_4_rep0": "other",
+        "RouteScenario_3_rep0": "blocked_creep", "RouteScenario_4_rep0": "blocked_unread",
         "RouteScenario_5_rep0": "deviated"}
     r2 = t.loc["RouteScenario_2_rep0"]
     assert r2["first_collision"] == "vehicle" and r2["collision_t"] == pytest.approx(3.0)
@@ -86,7 +86,7 @@ def test_outcomes_per_route(eval_dir: Path) -> None:
 def test_summary_counts_every_route(eval_dir: Path, capsys) -> None:
     s = summarise(failure_table([eval_dir])).iloc[0]
     assert s["routes"] == 5 and sum(int(s[o]) for o in OUTCOMES) == 5
-    assert (s["success"], s["blocked_collision"], s["blocked_creep"], s["other"], s["deviated"]) == (1, 1, 1, 1, 1)
+    assert (s["success"], s["blocked_collision"], s["blocked_creep"], s["blocked_unread"], s["deviated"]) == (1, 1, 1, 1, 1)
     assert s["rest_go_%"] == pytest.approx(75.0) and s["unread"] == 1
     csv = eval_dir.parent / "routes.csv"
     assert main([str(eval_dir), "--csv", str(csv), "--by-scenario"]) == 0
@@ -97,3 +97,11 @@ def test_summary_counts_every_route(eval_dir: Path, capsys) -> None:
 def test_not_an_evaluation_folder(tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match="no results folder"):
         main([str(tmp_path)])
+
+
+def test_a_bad_plan_row_names_its_file_and_row(eval_dir: Path) -> None:
+    preds = next(eval_dir.glob("metric/*3*/predictions.jsonl"))
+    rows = preds.read_text().splitlines()
+    preds.write_text("\n".join(rows[:2] + ['{"t": 9.0, "waypoints": [[1, 0]]}'] + rows[2:]) + "\n")
+    with pytest.raises(SystemExit, match=rf"{preds}: row 3 lacks speed"):
+        main([str(eval_dir)])

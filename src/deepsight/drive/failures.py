@@ -41,7 +41,8 @@ COLLISIONS = ("collisions_vehicle", "collisions_layout", "collisions_pedestrian"
 REST_MPS = 0.5  # below this the ego is at rest (as label_stats' standstill)
 GO_M, HOLD_M = 2.0, 0.5  # the 2 s waypoint's distance ahead that pulls away / holds
 OUTCOMES = ("success", "completed", "blocked_collision", "blocked_go", "blocked_creep", "blocked_hold",
-            "deviated", "other")
+            "blocked_unread", "deviated", "other")
+PLAN_KEYS = ("t", "speed", "waypoints")  # what each predictions.jsonl row must hold here
 COLUMNS = ["eval", "route_id", "scenario", "outcome", "status", "first_collision", "collision_t",
            "rest_replans", "rest_go_%", "unread"]
 
@@ -63,17 +64,28 @@ def first_collision(trace: list[dict]) -> tuple[str | None, float | None]:
 
 def _final_rest(preds: list[dict]) -> list[dict]:
     """The replans of the last stretch at rest (empty when the route ends moving)."""
-    out: list[dict] = []
-    for p in preds:
-        out = out + [p] if float(p.get("speed", 0.0)) < REST_MPS else []
-    return out
+    start = len(preds)
+    while start > 0 and float(preds[start - 1]["speed"]) < REST_MPS:
+        start -= 1
+    return preds[start:]
+
+
+def read_plans(path: Path) -> list[dict]:
+    """predictions.jsonl's rows, each checked for PLAN_KEYS: a bad row names file and line."""
+    rows = read_jsonl(path)
+    for n, row in enumerate(rows, 1):
+        missing = [k for k in PLAN_KEYS if not isinstance(row, dict) or k not in row]
+        if missing:
+            raise ReplayError(f"{path}: row {n} lacks {', '.join(missing)} (a predictions.jsonl row has "
+                              f"{', '.join(PLAN_KEYS)})")
+    return rows
 
 
 def route_outcome(rec: dict[str, Any], metric_dir: Path) -> dict[str, Any]:
     """One row of the module docstring's table for one route record."""
     trace_f, preds_f = metric_dir / "trace.jsonl", metric_dir / "predictions.jsonl"
     trace = read_jsonl(trace_f) if trace_f.is_file() else None
-    preds = read_jsonl(preds_f) if preds_f.is_file() else None
+    preds = read_plans(preds_f) if preds_f.is_file() else None
     unread = [f.name for f, rows in ((trace_f, trace), (preds_f, preds)) if rows is None]
     kind, t_col = first_collision(trace) if trace is not None else (None, None)
     if trace is None and any(rec["infractions"].get(k) for k in COLLISIONS):
@@ -89,7 +101,7 @@ def route_outcome(rec: dict[str, Any], metric_dir: Path) -> dict[str, Any]:
         if kind is not None:
             outcome = "blocked_collision"
         elif preds is None:
-            outcome = "other"
+            outcome = "blocked_unread"
         else:
             kinds = [plan_kind(p["waypoints"]) for p in _final_rest(preds)]
             top = max(("go", "creep", "hold"), key=kinds.count) if kinds else "go"
