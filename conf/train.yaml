@@ -1,7 +1,7 @@
 # python -m deepsight.train [+ablation=NAME] [trainer=cpu|gpu|ddp|fsdp] [key=value ...]
 # Defaults are the full DeepSight configuration (DINOv3 world model over five BEV frames,
 # adaptive CoT, lambda_world = 1) on the embedded world with the tiny backbone.
-# The root keys (name, seed, ckpt_path, overwrite, threads) and `loss` (Eq. 5), `actions`
+# The root keys (name, seed, ckpt_path, overwrite, threads, require_prepared) and `loss` (Eq. 5), `actions`
 # (the action-token grid) and `optim` take their defaults and types from
 # deepsight.schemas.TrainConfig: override them here or on the command line; a key it does
 # not have, or a value of the wrong type, fails when the config is composed.

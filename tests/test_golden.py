@@ -6,15 +6,20 @@ that alters one changes what the world does or how it is scored. model.json: a t
 random-weight model per world objective (features, codes, none), its losses on a fixed
 batch before and after a few optimiser steps (to 1e-5 relative: float sums may reorder)
 and its greedy tokens (exact); a change there changes what the model learns or says.
-Regenerate only for an intended behaviour change, and say so in the commit:
+train.json: the validation figures of tests/test_train.py's fixed-seed tiny runs
+(`match_golden`, checked where those runs already happen). Regenerate only for an
+intended behaviour change, and say so in the commit:
 
     python -m tests.test_golden --write
+    DEEPSIGHT_WRITE_GOLDEN=1 python -m pytest tests/test_train.py -k writes_checkpoint
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -76,6 +81,23 @@ def model_fingerprint(world: str, tmp: Path) -> dict:
             opt.step()
         preds = model.eval().predict(b)
     return {"losses": losses, "tokens": [p.tokens for p in preds], "reasons": [p.reason for p in preds]}
+
+
+def match_golden(name: str, key: str, got: dict[str, float], rel: float = 1e-5) -> None:
+    """Assert `got` equals tests/golden/<name>.json[key] (floats to `rel`, NaN equal to
+    NaN); with DEEPSIGHT_WRITE_GOLDEN=1 record it there instead."""
+    path = GOLDEN.with_name(f"{name}.json")
+    table = json.loads(path.read_text()) if path.is_file() else {}
+    if os.environ.get("DEEPSIGHT_WRITE_GOLDEN") == "1":
+        table[key] = got
+        path.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+        return
+    assert key in table, f"{path} has no {key}: DEEPSIGHT_WRITE_GOLDEN=1 python -m pytest ..."
+    want = table[key]
+    assert sorted(got) == sorted(want), key
+    for k, w in want.items():
+        g = got[k]
+        assert (math.isnan(g) and math.isnan(w)) or g == pytest.approx(w, rel=rel, abs=1e-9), f"{key}: {k}"
 
 
 @pytest.mark.parametrize("world", WORLDS)

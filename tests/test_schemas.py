@@ -78,7 +78,7 @@ def test_the_model_group_is_the_network_record_less_the_cot_switch():
     from dataclasses import fields
 
     from deepsight.model.config import ModelConfig, WorldSpec
-    from deepsight.train import model_config
+    from deepsight.prepare import model_config
 
     cfg = compose_train([])
     # conf/model/tiny.yaml sets two keys; the rest are ModelConfig's defaults

@@ -13,6 +13,7 @@ from hydra.core.global_hydra import GlobalHydra
 from deepsight.runinfo import RunConfigError
 from deepsight.train import train
 from tests.conftest import CONF
+from tests.test_golden import match_golden
 
 ABLATIONS = sorted(p.stem for p in (CONF / "ablation").glob("*.yaml"))
 # (world mode, frames, view, cot, lambda_world) each paper row must resolve to
@@ -89,6 +90,8 @@ def test_train_writes_checkpoint_and_results(tmp_path, sim_clips, ablation):
     assert sum(saved["decode_failures"].values()) == m["val/decode_failures"]  # every failure has its reason
     assert saved["tokens_per_sample"]["world"] == {"vae_five": 5 * 64 + 2, "full": 5 * 17 + 2, "no_wm_no_cot": 0}[ablation]
     assert (out / "csv" / "metrics.csv").is_file()
+    # the same seed gives the same figures (refactors keep behaviour: tests/test_golden.py)
+    match_golden("train", ablation, {k: v for k, v in m.items() if k.startswith("val/")}, rel=1e-4)
 
 
 def test_a_trained_vision_tower_soft_labels_and_keyframe_weights(tmp_path, sim_clips):
@@ -130,6 +133,27 @@ def test_resume_and_finished_runs(tmp_path, sim_clips):
     assert resumed["resumed_from"].endswith("checkpoints/last.ckpt")
     csv_dir = tmp_path / "no_wm_no_cot" / "csv"  # the first attempt's log survives the resume
     assert (csv_dir / "metrics.1.csv").is_file() and (csv_dir / "metrics.csv").is_file()
+
+
+def test_require_prepared_names_what_is_missing_and_the_command(tmp_path, sim_clips):
+    """require_prepared=true makes nothing: a missing artifact is an error naming it and
+    `python -m deepsight.prepare`; once prepared, the same training runs and makes nothing."""
+    from deepsight.cache import NotPreparedError
+    from deepsight.prepare import prepare
+
+    def cfg(*extra: str):
+        return compose_train(["+ablation=full", f"paths.clips={sim_clips}", f"paths.cache={tmp_path / 'cache'}",
+                              f"paths.runs={tmp_path}", "logger=csv", *TINY, *ENCODERS["dinov3"], *extra])
+
+    with pytest.raises(NotPreparedError, match=r"clips: .*nowhere holds none; run `python -m deepsight.prepare"):
+        prepare(cfg("require_prepared=true", f"paths.clips={tmp_path / 'nowhere'}"))
+    with pytest.raises(NotPreparedError, match=r"CoT annotations \(scene\): .* not cached in .*deepsight.prepare"):
+        train(cfg("require_prepared=true"), run_dir=tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoints").exists()
+    made = prepare(cfg())
+    assert made.stats["vision_cache"] and made.stats["world_targets"] and made.keys
+    rec = train(cfg("require_prepared=true"), run_dir=tmp_path / "run")
+    assert rec["global_step"] == 4 and "computed 0" in rec["data"]["world_targets"]
 
 
 def test_wandb_offline_run_dir(tmp_path, sim_clips, monkeypatch):

@@ -33,6 +33,11 @@ class CacheError(RuntimeError):
     """A cache file that cannot be used; the message names it and the fix."""
 
 
+class NotPreparedError(FileNotFoundError):
+    """A cached artifact that a run asked to find prepared (`require_prepared=true`) is
+    missing; the message names it (the training CLI adds the command that makes it)."""
+
+
 def stable_hash(obj: Any, n: int = 16) -> str:
     """A short hex digest of a JSON-able object that does not depend on dict order."""
     blob = json.dumps(obj, sort_keys=True, default=str, separators=(",", ":")).encode()

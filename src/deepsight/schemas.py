@@ -31,6 +31,7 @@ class TrainConfig:
     ckpt_path: str | None = None  # last: resume this run's checkpoints/last.ckpt | a checkpoint path
     overwrite: bool = False  # a run dir with a finished results.json is not trained again unless true
     threads: int | None = None  # torch CPU threads (null: torch's default)
+    require_prepared: bool = False  # a missing clip set or cache is an error naming `python -m deepsight.prepare`
     loss: LossWeights = field(default_factory=LossWeights)  # Eq. 5
     actions: ActionTokenConfig = field(default_factory=ActionTokenConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)

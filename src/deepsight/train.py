@@ -1,9 +1,10 @@
 """python -m deepsight.train [+ablation=NAME] [trainer=cpu|gpu|ddp|fsdp] [key=value ...]
 
 Reads the order of the paper top to bottom: clips -> CoT annotations -> world targets ->
-model -> cached vision features -> data module -> Lightning trainer -> results.json.
-Everything frozen (target encoder, vision tower, annotator) runs once and is cached, so
-an epoch only trains the LLM, the world queries and the heads.
+model -> cached vision features (all `deepsight.prepare`) -> data module -> Lightning
+trainer -> results.json. Everything frozen (target encoder, vision tower, annotator) runs
+once and is cached, so an epoch only trains the LLM, the world queries and the heads;
+`require_prepared=true` refuses to make any of it (`python -m deepsight.prepare` does).
 """
 
 from __future__ import annotations
@@ -25,14 +26,14 @@ from lightning.pytorch.loggers import CSVLogger, Logger, WandbLogger
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
-from deepsight.data.clips import Clip, clips_fingerprint, find_clips, folder_fingerprint
+from deepsight.data.clips import Clip, folder_fingerprint
 from deepsight.data.config import DataConfig
-from deepsight.data.datamodule import DeepSightDataModule, select_keys
+from deepsight.data.datamodule import DeepSightDataModule
 from deepsight.data.samples import SampleBuilder
 from deepsight.lit_module import DeepSightLitModule, OptimConfig
-from deepsight.model.config import DeepSightConfig, WorldSpec
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import config_record, tokenizer_record
+from deepsight.prepare import prepare
 from deepsight.runinfo import check_same_run, config_hash, run_record
 from deepsight.schemas import TrainConfig  # noqa: F401  (registers the structured config the CLI composes)
 
@@ -40,39 +41,9 @@ log = logging.getLogger("deepsight.train")
 CONF = str(Path(__file__).resolve().parents[2] / "conf")
 
 
-def load_clips(data: DataConfig) -> tuple[list[Clip], list[tuple[str, str]]]:
-    """The clips of `data.clips`; when the folder holds none and `data.collect_if_missing`,
-    each collection of `data.collect` is run first (a folder someone filled is used as it
-    is). Broken clips are returned with their reasons."""
-    root = Path(data.clips)
-    cams = tuple(data.cameras)
-    if data.collect_if_missing and (not root.is_dir() or not find_clips(root).clips):
-        from deepsight.sim.collect import collect  # the embedded world, only when needed
-
-        for entry in data.collect:
-            overrides = [*entry, f"out={root}"]
-            log.info("no clips in %s: collecting them with the expert (%s)", root, " ".join(overrides))
-            log.info("collected: %s", collect(overrides))
-    scan = find_clips(root, cams)
-    rejected = [(str(p), r) for p, r in scan.rejected]
-    for p, r in rejected:
-        log.warning("clip not used: %s (%s)", p, r)
-    if not scan.clips:
-        raise FileNotFoundError(f"{root}: no usable clips ({len(rejected)} rejected)")
-    return scan.clips, rejected
-
-
 def existing_clips_fingerprint(cfg: DictConfig) -> str | None:
     """The fingerprint of the clips `cfg.data.clips` holds now (None: no clips yet)."""
     return folder_fingerprint(Path(cfg.data.clips))
-
-
-def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
-    m = OmegaConf.to_container(cfg.model, resolve=True)
-    m["cot"] = bool(cfg.cot.enabled)  # the cot group's switch, not a model-group key
-    return DeepSightConfig.from_dict({
-        "model": m, "world": world, "actions": OmegaConf.to_container(cfg.actions, resolve=True),
-        "loss": OmegaConf.to_container(cfg.loss, resolve=True)})
 
 
 def sample_inputs(data: DataConfig, clips: list[Clip], model: DeepSightModel, targets: Any) -> dict[str, Any]:
@@ -180,68 +151,15 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                             run_dir)
     if cfg.threads:
         torch.set_num_threads(int(cfg.threads))
-    L.seed_everything(cfg.seed, workers=True)
-    timing: dict[str, float] = {}
     t0 = time.perf_counter()
-
-    data = DataConfig.from_cfg(cfg.data)
-    clips, rejected = load_clips(data)
-    data_fp = clips_fingerprint(clips)
+    p = prepare(cfg)  # seeds, then clips, CoT, world targets, model, vision features
+    data, clips, rejected, data_fp, keys = p.data, p.clips, p.rejected, p.data_fingerprint, p.keys
+    model, targets, vision, cot_index, timing = p.model, p.targets, p.vision, p.cot_index, dict(p.timing)
     write_json_atomic(started_path, {"config": OmegaConf.to_container(cfg, resolve=True), "data_fingerprint": data_fp,
                                      "config_hash": config_hash(cfg, data_fp),
                                      "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
-    pad = data.pad_history
-    extra: list = []
-    for category, on in (("brake", data.dense_brakes), ("pull_away", data.dense_pull_aways),
-                         ("swerve", data.dense_swerves)):
-        if on:
-            from deepsight.data.label_stats import dense_keys
-
-            found = dense_keys(clips, data.stride, category, data.labels, pad, cache=Path(cfg.paths.cache) / "dense_keys")
-            log.info("data.dense_%ss: %d %s frames between the every-%d samples added", category, len(found),
-                     category, data.stride)
-            extra += found
-    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, data.stride, pad_history=pad, extra=extra)[0]]
-    timing["clips_s"] = time.perf_counter() - t0
-
-    # adaptive CoT targets (annotated once, cached); rejected frames are dropped and counted
-    t = time.perf_counter()
-    cot_report = None
-    cot_index = None
-    if cfg.cot.enabled:
-        from deepsight.cot import build_cot_index
-
-        cot_index = build_cot_index(cfg.cot, clips, frames)
-        cot_report = cot_index.report.to_dict()
-        log.info("%s", cot_index.report.format())
-    keys, dropped = select_keys(clips, data.stride, cot_index.usable if cot_index else None, pad, extra)
-    timing["cot_s"] = time.perf_counter() - t
-
-    # world targets: a frozen encoder's features (or codes) of the future frames, cached
-    t = time.perf_counter()
-    targets, target_stats = None, None
-    if cfg.world.mode != "none":
-        from deepsight.targets import build_world_targets
-
-        targets = build_world_targets(cfg.world, theta_offset=data.theta_offset)
-        target_stats = targets.prepare([(clips[k.clip], k.frame) for k in keys])
-    world = WorldSpec.from_encoder(targets.encoder if targets else None, int(cfg.world.get("frames", 1)))
-    timing["targets_s"] = time.perf_counter() - t
-
-    # the model; the tiny tokenizer also learns the CoT vocabulary
-    summaries = sorted({r.summary for r in cot_index.records.values() if r.summary}) if cot_index else []
-    model = DeepSightModel.from_config(model_config(cfg, world), extra_texts=summaries)
     processor = model.make_processor()
-
-    t = time.perf_counter()
-    vision, vision_stats = None, None
-    if cfg.model.cache_vision:
-        from deepsight.data.vision_cache import VisionFeatureCache
-
-        vision = VisionFeatureCache(model, data.cameras, data.history_camera,
-                                    Path(cfg.paths.cache) / "vision", pad_history=pad)
-        vision_stats = vision.prepare(clips, keys)
-    timing["vision_s"] = time.perf_counter() - t
+    pad = data.pad_history
 
     sample_args = dict(world_targets=targets, cot=cot_index.as_source() if cot_index else None,
                        cot_enabled=bool(cfg.cot.enabled), theta_offset=float(data.theta_offset), vision=vision,
@@ -273,7 +191,7 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                              max_val_samples=data.max_val_samples,
                              train_weights=train_weights if weighted else None, val_builder=val_builder)
     log.info("data: %d clips (%d rejected), %d train / %d val samples, %d dropped by CoT filtering",
-             len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), dropped)
+             len(clips), len(rejected), len(dm.train_keys), len(dm.val_keys), p.dropped)
 
     trainer_cfg = build_strategy(OmegaConf.to_container(cfg.trainer, resolve=True))
     inputs = sample_inputs(data, clips, model, targets)
@@ -318,10 +236,10 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "parameters": model.count_parameters(),
         "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
         "data": {"clips": len(clips), "rejected_clips": rejected, "train_samples": len(dm.train_keys),
-                 "val_samples": len(dm.val_keys), "dropped_by_cot": dropped, "cot": cot_report,
+                 "val_samples": len(dm.val_keys), "dropped_by_cot": p.dropped, "cot": p.stats.get("cot"),
                  "sample_weights": balance or None,
-                 "world_targets": str(target_stats) if target_stats else None,
-                 "vision_cache": str(vision_stats) if vision_stats else None},
+                 "world_targets": p.stats.get("world_targets"),
+                 "vision_cache": p.stats.get("vision_cache")},
         "timing": timing,
         "wandb_dir": str(Path(wandb_logger.experiment.dir).parent) if wandb_logger else None,
     })

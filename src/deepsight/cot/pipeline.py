@@ -37,6 +37,7 @@ from hydra.core.config_store import ConfigStore
 from tqdm import tqdm
 
 from deepsight.atomic import atomic_path
+from deepsight.cache import NotPreparedError
 from deepsight.cache import clip_fingerprint as shared_clip_fingerprint
 from deepsight.config import from_dict, schema_node
 from deepsight.cot.annotators import (
@@ -292,8 +293,10 @@ def annotate_clips(
     filter_cfg: FilterConfig | None = None,
     history_s: float = 2.0,
     progress: bool = True,
+    require: bool = False,
 ) -> CotIndex:
-    """Annotate every frame of `clips` (or only `frames`), using and filling the cache.
+    """Annotate every frame of `clips` (or only `frames`), using and filling the cache
+    (`require`: a frame not in it is a NotPreparedError instead).
 
     `workers` > 1 runs annotator calls in threads (for a chat server; the scene annotator
     is CPU-light). Annotator errors are per frame: counted, reported, not cached."""
@@ -326,6 +329,9 @@ def annotate_clips(
                 report.cache_invalidated.append(clip.name)
                 cache = {}
             todo = [f for f in want if f not in cache]
+            if todo and require:
+                raise NotPreparedError(f"CoT annotations ({annotator.name}): {clip.path}: {len(todo)} frames "
+                                       f"(first {todo[0]}) not cached in {path}")
             hits = len(want) - len(todo)
             report.cached += hits
             bar.update(hits)
@@ -418,6 +424,7 @@ def build_cot_index(
     clips: Sequence[ClipLike],
     frames: list[tuple[ClipLike, int]] | None = None,
     progress: bool = True,
+    require: bool = False,
 ) -> CotIndex | None:
     """The data module's entry: None when CoT is off (`conf/cot/off.yaml`), else the index."""
     cfg = cfg if isinstance(cfg, CotConfig) else CotConfig.from_dict(cfg)
@@ -426,4 +433,5 @@ def build_cot_index(
     return annotate_clips(
         clips, make_annotator(cfg), Path(cfg.cache_dir), frames, cfg.workers, max_chars=cfg.max_chars,
         on_reject=cfg.on_reject, filter_cfg=cfg.filter, history_s=cfg.history_s, progress=progress,
+        require=require,
     )

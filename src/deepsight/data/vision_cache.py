@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import torch
 from tqdm import tqdm
 
-from deepsight.cache import TensorStore, clip_fingerprint, hash_weights
+from deepsight.cache import NotPreparedError, TensorStore, clip_fingerprint, hash_weights
 from deepsight.conventions import history_frames
 from deepsight.data.clips import Clip
 from deepsight.data.samples import SampleKey
@@ -83,7 +83,8 @@ class VisionFeatureCache:
         need |= {(self.history_camera, f) for t in frames for f in history_frames(t, self.history, self.pad_history)}
         return sorted(need, key=lambda x: (x[1], x[0]))
 
-    def prepare(self, clips: Sequence[Clip], keys: Sequence[SampleKey], progress: bool = True) -> VisionCacheStats:
+    def prepare(self, clips: Sequence[Clip], keys: Sequence[SampleKey], progress: bool = True,
+                require: bool = False) -> VisionCacheStats:
         t0, stats = time.perf_counter(), VisionCacheStats(clips=len({k.clip for k in keys}))
         by_clip: dict[int, list[int]] = {}
         for k in keys:
@@ -98,6 +99,10 @@ class VisionFeatureCache:
                 todo.append((clip, missing, cached))
             else:
                 self._remember(clip, cached)
+        if todo and require:
+            clip, missing, _ = todo[0]
+            raise NotPreparedError(f"vision features: {len(todo)} clips lack cached frames, first {clip.path} "
+                                   f"({len(missing)} images) in {self.store.dir}")
         was_training = self.model.training
         self.model.eval()
         try:

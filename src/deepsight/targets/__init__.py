@@ -40,13 +40,13 @@ __all__ = [
 ]
 
 
-def build_target_encoder(cfg: Any, progress: bool = True) -> TargetEncoder | None:
+def build_target_encoder(cfg: Any, progress: bool = True, require: bool = False) -> TargetEncoder | None:
     """The frozen encoder the `world` config names; None for world=none.
 
     With `world.encoder.pretrained` set, loads those local weights. Otherwise uses the encoder
     pretrained on the configured clips (cached under world.cache_dir/encoders), pretraining it
-    first when it is not cached, unless `world.encoder.require_cached` (then it fails and names
-    the pretraining command).
+    first when it is not cached, unless `require` or `world.encoder.require_cached` (then it
+    fails and names the pretraining command).
     """
     from deepsight.targets.pretrain import ensure_encoder  # heavy (training code): on demand
 
@@ -54,7 +54,7 @@ def build_target_encoder(cfg: Any, progress: bool = True) -> TargetEncoder | Non
     if spec.mode == "none":
         return None
     enc = spec.encoder
-    path = enc.pretrained or ensure_encoder(spec, progress=progress)
+    path = enc.pretrained or ensure_encoder(spec, progress=progress, require=require)
     if spec.mode == "features":
         target = DinoV3Target.from_pretrained(path, enc.image_size, enc.batch_size, device=enc.device)
     else:
@@ -64,11 +64,12 @@ def build_target_encoder(cfg: Any, progress: bool = True) -> TargetEncoder | Non
     return target
 
 
-def build_world_targets(cfg: Any, theta_offset: float = 0.0, progress: bool = True) -> WorldTargets | None:
+def build_world_targets(cfg: Any, theta_offset: float = 0.0, progress: bool = True,
+                        require: bool = False) -> WorldTargets | None:
     """Encoder + view + cache folder from the `world` config; None for world=none.
     `theta_offset` is data.theta_offset (Bench2Drive's theta is a compass heading)."""
     spec = world_target_config(cfg, theta_offset=theta_offset)
-    encoder = build_target_encoder(spec, progress=progress)
+    encoder = build_target_encoder(spec, progress=progress, require=require)
     if encoder is None:
         return None
     return WorldTargets(encoder, spec.view, spec.cache_dir / "features")

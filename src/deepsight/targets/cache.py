@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from deepsight.cache import CacheError, TensorStore, clip_fingerprint, stable_hash  # noqa: F401 (re-exported)
+from deepsight.cache import CacheError, NotPreparedError, TensorStore, clip_fingerprint, stable_hash  # noqa: F401 (re-exported)
 from deepsight.data.clips import Clip
 from deepsight.targets.base import TargetEncoder
 from deepsight.targets.views import TargetViews, ViewConfig, as_clip
@@ -83,8 +83,10 @@ class WorldTargets:
     def _fingerprint(self, clip: Clip) -> str:
         return clip_fingerprint(clip.path, ("anno", f"camera/{self.view.camera}"))
 
-    def prepare(self, index: Sequence[tuple[Clip | Path | str, int]], progress: bool = True) -> PrepareStats:
-        """Make sure every (clip, frame) has its targets on disk; computes only what is missing."""
+    def prepare(self, index: Sequence[tuple[Clip | Path | str, int]], progress: bool = True,
+                require: bool = False) -> PrepareStats:
+        """Make sure every (clip, frame) has its targets on disk; computes only what is
+        missing (`require`: a missing one is a NotPreparedError instead)."""
         t0 = time.perf_counter()
         by_clip: dict[str, tuple[Clip | Path | str, set[int]]] = {}
         for clip, frame in index:
@@ -104,6 +106,9 @@ class WorldTargets:
             have = self.store.load(item, fp)
             rows = {int(f): i for i, f in enumerate(have["frames"].tolist())} if have else {}
             missing = sorted(frames - set(rows))
+            if missing and require:
+                raise NotPreparedError(f"world targets ({self.kind}): {clip.path}: {len(missing)} frames "
+                                       f"(first {missing[0]}) not cached in {self.store.dir}")
             if missing:
                 data, n_img = self._compute(clip, missing)
                 stats.samples_computed += len(missing)

@@ -40,7 +40,7 @@ from transformers import DINOv3ViTModel
 from deepsight.conventions import EMERGENCY_CLASS, VEHICLE
 from deepsight.data.clips import Clip, find_clips
 from deepsight.targets.base import IMAGENET_MEAN, IMAGENET_STD, resize_batch, stable_hash
-from deepsight.targets.cache import clip_fingerprint
+from deepsight.targets.cache import NotPreparedError, clip_fingerprint
 from deepsight.targets.config import WorldTargetConfig, world_target_config
 from deepsight.targets.dinov3 import DinoHead, DinoV3EncoderConfig, DinoV3Target
 from deepsight.targets.views import TargetViews, ViewConfig, ViewError
@@ -472,15 +472,17 @@ def encoder_dir(spec: WorldTargetConfig, clips: list[Clip]) -> Path:
     return spec.cache_dir / "encoders" / f"{enc.kind}-{key}"
 
 
-def ensure_encoder(spec: WorldTargetConfig, force: bool = False, progress: bool = True) -> Path:
-    """The cached encoder folder for this config and data, pretraining it if needed."""
+def ensure_encoder(spec: WorldTargetConfig, force: bool = False, progress: bool = True,
+                   require: bool = False) -> Path:
+    """The cached encoder folder for this config and data, pretraining it if needed
+    (not with `require` or world.encoder.require_cached: then a NotPreparedError)."""
     enc = spec.encoder
     clips = scan_clips(enc.pretrain.clips, spec.view.camera)
     out = encoder_dir(spec, clips)
     if (out / DONE).is_file() and not force:
         return out
-    if enc.require_cached:
-        raise FileNotFoundError(
+    if enc.require_cached or require:
+        raise NotPreparedError(
             f"no cached {enc.kind} target encoder for this config and these {len(clips)} clips "
             f"(expected {out}); run `{command(spec)}` first, or set world.encoder.require_cached=false")
     # a warning, not info: it takes minutes, and plain scripts show warnings without set-up
