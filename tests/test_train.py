@@ -156,6 +156,21 @@ def test_require_prepared_names_what_is_missing_and_the_command(tmp_path, sim_cl
     assert rec["global_step"] == 4 and "computed 0" in rec["data"]["world_targets"]
 
 
+def test_a_run_resumed_mid_epoch_equals_the_uninterrupted_run(tmp_path, sim_clips, recwarn):
+    """The checkpoint holds the epoch's sampler state (DeepSightDataModule.state_dict): a
+    run stopped after 3 steps and resumed to 5 sees the same batches as one run of 5."""
+    small = ["data.batch_size=2", "trainer.val_check_interval=3"]
+    whole = run(tmp_path / "whole", sim_clips, "no_wm_no_cot", *small, "trainer.max_steps=5")
+    per_epoch = whole["data"]["train_samples"] // 2
+    assert 3 % per_epoch and per_epoch > 3, per_epoch  # step 3 is inside the first epoch
+    run(tmp_path / "split", sim_clips, "no_wm_no_cot", *small, "trainer.max_steps=3")
+    resumed = run(tmp_path / "split", sim_clips, "no_wm_no_cot", *small, "trainer.max_steps=5", "ckpt_path=last")
+    assert resumed["start_step"] == 3 and resumed["global_step"] == 5
+    assert not [w for w in recwarn if "not resumable" in str(w.message)]
+    losses = {k: v for k, v in whole["metrics"].items() if k.startswith("val/loss")}
+    assert losses and {k: resumed["metrics"][k] for k in losses} == pytest.approx(losses, rel=1e-6)
+
+
 def test_wandb_offline_run_dir(tmp_path, sim_clips, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     rec = run(tmp_path, sim_clips, "no_wm_no_cot", "logger=default")

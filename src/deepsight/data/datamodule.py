@@ -10,7 +10,7 @@ from typing import Any
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, WeightedRandomSampler
+from torch.utils.data import DataLoader, Dataset, RandomSampler, Sampler, WeightedRandomSampler
 
 from deepsight.conventions import STEP, WAYPOINTS
 from deepsight.data.clips import Clip
@@ -69,6 +69,51 @@ def select_keys(clips: Sequence[Clip], stride: int = 1,
     return kept, len(keys) - len(kept)
 
 
+class ResumableSampler(Sampler[int]):
+    """`base` (a random sampler drawing from torch's global generator when its epoch
+    starts), plus what resuming an epoch needs: the generator's state at that start, and
+    the batches already trained (`completed()`, the trainer's count, read when the resumed
+    epoch starts). A run resumed mid-epoch then sees the rest of the very epoch the
+    interrupted run was in; an uninterrupted run draws exactly what `base` alone draws."""
+
+    def __init__(self, base: Sampler[int], batch_size: int, batches_per_epoch: int, completed: Callable[[], int]):
+        self.base, self.batch_size, self.batches_per_epoch, self.completed = base, batch_size, batches_per_epoch, completed
+        self.epoch_rng: torch.Tensor | None = None  # the global generator's state when this epoch began
+        self._resume_rng: torch.Tensor | None = None
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def resume(self, epoch_rng: torch.Tensor) -> None:
+        self._resume_rng = epoch_rng
+
+    def __iter__(self):
+        skip, (rng, self._resume_rng) = 0, (self._resume_rng, None)
+        done = self.completed() if rng is not None else 0
+        if 0 < done < self.batches_per_epoch:  # a checkpoint inside an epoch: redraw it, skip what was trained
+            torch.set_rng_state(rng)
+            skip = done * self.batch_size
+        self.epoch_rng = torch.get_rng_state()
+        it = iter(self.base)
+        for _ in range(skip):
+            next(it)
+        yield from it
+
+
+class ResumableLoader(DataLoader):
+    """A DataLoader whose state (Lightning saves it in every checkpoint and restores it
+    before the epoch's iterator starts) is its ResumableSampler's epoch generator state.
+    Under a distributed sampler (DDP) the state is empty and a resume starts a fresh epoch."""
+
+    def state_dict(self) -> dict[str, Any]:
+        rng = self.sampler.epoch_rng if isinstance(self.sampler, ResumableSampler) else None
+        return {} if rng is None else {"epoch_rng": rng}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if isinstance(self.sampler, ResumableSampler) and state.get("epoch_rng") is not None:
+            self.sampler.resume(state["epoch_rng"])
+
+
 class DeepSightDataModule(L.LightningDataModule):
     """Serves the given sample keys, split by clip into train and val, through `collate`."""
 
@@ -106,13 +151,21 @@ class DeepSightDataModule(L.LightningDataModule):
             np.asarray(train_weights(self.train_keys), dtype=np.float64))
 
     def train_dataloader(self) -> DataLoader:
-        sampler = None
-        if self.train_weights is not None:
-            sampler = WeightedRandomSampler(self.train_weights, len(self.train_keys), replacement=True)
-        return DataLoader(SampleDataset(self.train_keys, self.builder), batch_size=self.batch_size,
-                          shuffle=sampler is None, sampler=sampler, collate_fn=self.collate,
-                          num_workers=self.num_workers,
-                          persistent_workers=self.num_workers > 0, drop_last=len(self.train_keys) > self.batch_size)
+        dataset = SampleDataset(self.train_keys, self.builder)
+        # the same draws DataLoader(shuffle=True) makes, or weighted ones with replacement
+        base = RandomSampler(dataset) if self.train_weights is None else \
+            WeightedRandomSampler(self.train_weights, len(self.train_keys), replacement=True)
+        drop_last = len(self.train_keys) > self.batch_size
+        per_epoch = len(base) // self.batch_size if drop_last else -(-len(base) // self.batch_size)
+        sampler = ResumableSampler(base, self.batch_size, per_epoch, self._batches_completed)
+        return ResumableLoader(dataset, batch_size=self.batch_size, sampler=sampler, collate_fn=self.collate,
+                               num_workers=self.num_workers, persistent_workers=self.num_workers > 0,
+                               drop_last=drop_last)
+
+    def _batches_completed(self) -> int:
+        """The training batches of the current epoch the trainer has finished (restored
+        from the checkpoint when a run resumes)."""
+        return self.trainer.fit_loop.epoch_loop.batch_progress.current.completed if self.trainer else 0
 
     def val_dataloader(self) -> DataLoader:
         return DataLoader(SampleDataset(self.val_keys, self.val_builder), batch_size=self.val_batch_size,
