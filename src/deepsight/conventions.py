@@ -29,6 +29,10 @@ def constant_velocity(speed: float | np.ndarray, steps: int = WAYPOINTS, dt: flo
     return np.stack([speed * t, np.zeros_like(speed * t)], axis=-1)
 
 
+# -- route commands: CARLA's RoadOption ids (the leaderboard's plan; samples' command_near/far)
+VOID, LEFT, RIGHT, STRAIGHT, LANEFOLLOW, CHANGELEFT, CHANGERIGHT = -1, 1, 2, 3, 4, 5, 6
+
+
 # -- bev_semantic classes (docs/data_format.md, "BEV conventions")
 BEV_CLASSES: dict[int, str] = {
     0: "unlabeled",

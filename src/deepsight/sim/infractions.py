@@ -72,7 +72,7 @@ class InfractionMonitor:
         self.last_hit: dict[int, tuple[float, np.ndarray]] = {}
         self.contacts: set[int] = set()
         self.ran: set[int] = set()
-        self.stops = {rl.actor_id: {"stopped": False, "done": False} for rl in w.rule_lines if rl.kind == "stop"}
+        self.stops = {rl.actor_id: {"stopped": False, "done": False} for rl in w.rules.lines if rl.kind == "stop"}
         self.outside_m = 0.0
         self.blocked_t = 0.0
         self.scenario_t0: float | None = None
@@ -133,7 +133,7 @@ class InfractionMonitor:
         r_ego = e.diagonal / 2
         touching: set[int] = set()
         touched = e.touched  # contacts highway-env resolved within this step's physics
-        for obj in [v for v in w.road.vehicles if v is not e] + [o for o in w.road.objects if o.collidable]:
+        for obj in [v for v in w.vehicles if v is not e] + [o for o in w.objects if o.collidable]:
             if obj.info.id not in touched:
                 if np.linalg.norm(obj.position - e.position) > r_ego + obj.diagonal / 2 + CONTACT_M:
                     continue
@@ -171,13 +171,13 @@ class InfractionMonitor:
         e = w.ego
         tail_prev, tail = prev_s - 0.4 * e.LENGTH, self.s_live - 0.4 * e.LENGTH
         front = self.s_live + e.LENGTH / 2
-        for rl in w.rule_lines:
+        for rl in w.rules.lines:
             if rl.route_s is None:
                 continue
             line = rl.route_s
             pole = rl.spec.pole
             if rl.kind == "light":
-                if rl.actor_id not in self.ran and tail_prev < line <= tail and w.light_state(rl.actor_id) == "red":
+                if rl.actor_id not in self.ran and tail_prev < line <= tail and w.rules.light_state(rl.actor_id) == "red":
                     self.ran.add(rl.actor_id)
                     self.events["red_light"].append(f"Agent ran a red light {rl.actor_id} at {_at(pole)}")
                 continue
@@ -193,7 +193,7 @@ class InfractionMonitor:
 
     def _outside(self, w: World, r_route: float) -> None:
         e = w.ego
-        moved = float(np.linalg.norm(e.position - w._prev_step_pos))
+        moved = float(np.linalg.norm(e.position - w.prev_step_pos))
         if moved <= 0:
             return
         route_heading = w.frame_route.pose(self.s_live)[1]
@@ -237,7 +237,7 @@ class InfractionMonitor:
         if ev is None or self.ev_checked:
             return
         self.ev_checked = True
-        if ev not in w.road.vehicles:
+        if ev not in w.vehicles:
             return  # it drove on and left the map: it got past
         fwd = np.array([math.cos(ev.heading), math.sin(ev.heading)])
         if np.dot(fwd, w.ego.position - ev.position) > 0:
@@ -245,7 +245,7 @@ class InfractionMonitor:
 
     def _efficiency(self, w: World) -> None:
         cfg = self.cfg
-        speeds = [v.speed for v in w.road.vehicles
+        speeds = [v.speed for v in w.vehicles
                   if isinstance(v, Traffic) and v.speed > cfg.moving_speed
                   and np.linalg.norm(v.position - w.ego.position) < cfg.traffic_radius_m]
         ref = float(np.mean(speeds)) if speeds else float(w.route_limits[min(self.idx, len(w.route_limits) - 1)])

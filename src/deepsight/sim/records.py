@@ -62,7 +62,7 @@ def build_record(w: World) -> dict[str, Any]:
     meta: dict[str, Any] = {
         "route_length": round(mon.length, 3),
         "duration_game": round(w.t, 3),
-        "duration_system": round(w._wall, 3),
+        "duration_system": round(w.wall_s, 3),
     }
     if route.scenario in ABILITIES["Traffic_Signs"]:
         js = w.scenario.junction_s

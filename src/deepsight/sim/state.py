@@ -26,6 +26,18 @@ B2D_CLASS = {
     TRAFFIC_LIGHT: "traffic_light", STOP_SIGN: "traffic_sign",
 }  # cones and barriers are static props: not a Bench2Drive box class (written under `static_props`)
 
+# Blueprint names used in records and messages (CARLA's, so messages read like Bench2Drive's).
+CAR_TYPES = ("vehicle.lincoln.mkz_2020", "vehicle.audi.tt", "vehicle.mini.cooper_s_2021",
+             "vehicle.ford.mustang", "vehicle.nissan.patrol_2021", "vehicle.mercedes.coupe_2020",
+             "vehicle.chevrolet.impala", "vehicle.dodge.charger_2020", "vehicle.tesla.model3")
+TYPE_IDS = {
+    EGO: "vehicle.lincoln.mkz_2020", TRUCK: "vehicle.carlamotors.carlacola",
+    WALKER: "walker.pedestrian.0001", CONE: "static.prop.constructioncone",
+    BARRIER: "static.prop.trafficwarning", TRAFFIC_LIGHT: "traffic.traffic_light", STOP_SIGN: "traffic.stop",
+}
+EMERGENCY_TYPES = {"ambulance": "vehicle.ford.ambulance", "firetruck": "vehicle.carlamotors.firetruck",
+                   "police": "vehicle.dodge.charger_police_2020"}
+
 
 @dataclass
 class Actor:

@@ -5,7 +5,7 @@ A scenario is a small subclass (highway-env style) that says only what differs:
 - `defaults`: its parameters in one dict; a value is fixed, or `U(lo, hi)` (uniform),
   `I(lo, hi)` (integer, inclusive) or `C(a, b, ...)` (choice), drawn from the route's seed;
 - `build(b)`: the road (a `RoadBuilder`), the ego's route lanes and start;
-- `populate(w)`: the actors (through the world's `add_*` helpers);
+- `populate(w)`: the actors (through the builder's `add_*` helpers, `deepsight.sim.builder`);
 - `update(w)`: per-step triggers (a walker steps out, the lead brakes, a light turns red).
 
 It also declares what the infraction tests need: `junction_s` (route metres of the
@@ -26,7 +26,7 @@ from highway_env.road.road import LaneIndex
 from deepsight.sim.scenarios.roads import RoadBuilder
 
 if TYPE_CHECKING:
-    from deepsight.sim.world import World
+    from deepsight.sim.builder import WorldBuilder
 
 
 class ScenarioError(ValueError):
@@ -120,10 +120,10 @@ class Scenario:
     def build(self, b: RoadBuilder) -> None:
         raise NotImplementedError
 
-    def populate(self, w: World) -> None:
+    def populate(self, w: WorldBuilder) -> None:
         raise NotImplementedError
 
-    def update(self, w: World) -> None:
+    def update(self, w: WorldBuilder) -> None:
         """Per-step triggers (called before traffic decides, at 10 Hz)."""
 
     # --- helpers for subclasses ---------------------------------------------------------

@@ -16,7 +16,7 @@ W_HALF = LANE_WIDTH / 2
 def _oncoming(w, lane, n: int, speed: float, spacing: tuple[float, float]) -> None:
     """Background vehicles on an opposite-direction lane, evenly spread with jitter."""
     s = float(w.rng.uniform(10, 30))
-    length = w.road.network.get_lane(lane).length
+    length = w.lane(lane).length
     for _ in range(n):
         if s > length - 20:
             break
@@ -55,7 +55,7 @@ class HardBreakRoute(Scenario):
 
     def update(self, w) -> None:
         lead = self.roles["lead"]
-        if lead not in w.road.vehicles:
+        if lead not in w.vehicles:
             return
         p = self.p
         s_lead = w.frame_route.project(lead.position)[0][0]
@@ -104,7 +104,7 @@ class DynamicObjectCrossing(Scenario):
 
     def populate(self, w) -> None:
         p = self.p
-        lane = w.road.network.get_lane(("a", "b", 0))
+        lane = w.lane(("a", "b", 0))
         s = self.start_s + p["cross_at"]
         h = lane.heading_at(s)
         # the occluder stands on the shoulder, clear of the lane
@@ -198,7 +198,7 @@ class StaticCutIn(Scenario):
             car = w.add_vehicle(("a", "b", 1), s + k * 7.5, 0.0, target_speed=0.0, role=f"queue{k}")
             car.forced_accel = -3.0  # standing in the jam
             self.queue.append(car)
-        w.add_static(TRUCK, w.road.network.get_lane(("a", "b", 1)).position(s + p["queue"] * 7.5 + 2.0, 0.3), 0.0,
+        w.add_static(TRUCK, w.lane(("a", "b", 1)).position(s + p["queue"] * 7.5 + 2.0, 0.3), 0.0,
                      role="jam_head")
         self.cutter = self.queue[p["cut_index"]]
         self.cut = False

@@ -6,7 +6,7 @@ import math
 
 from deepsight.sim.scenarios.base import C, I, Scenario, U
 from deepsight.sim.scenarios.roads import LANE_WIDTH, Arc, RoadBuilder, Straight
-from deepsight.sim.state import EMERGENCY
+from deepsight.sim.state import EMERGENCY, EMERGENCY_TYPES
 
 W = LANE_WIDTH
 
@@ -44,10 +44,8 @@ class YieldToEmergencyVehicle(Scenario):
 
     def update(self, w) -> None:
         if self.ev is None and w.t >= self.p["ev_at"]:
-            from deepsight.sim.world import EMERGENCY_TYPES
-
             lane = ("a", "b", int(self.p["ego_lane"]))
-            s_ego = w.road.network.get_lane(lane).local_coordinates(w.ego.position)[0]
+            s_ego = w.lane(lane).local_coordinates(w.ego.position)[0]
             ev = w.add_vehicle(lane, max(5.0, s_ego - self.p["ev_behind"]), self.p["ev_speed"] * 0.8,
                                target_speed=self.p["ev_speed"], kind=EMERGENCY, role="ev", siren=True,
                                type_id=EMERGENCY_TYPES[self.p["ev_type"]])
@@ -96,7 +94,7 @@ class InvadingTurn(Scenario):
         # the speed limit after its start) does; they drive the opposite lanes with an offset
         t_meet = p["meet_at"] / max(0.75 * p["speed_limit"], 1.0) + 2.5
         route = [("e", "d", 0), ("d", "c", 0), ("c", "a", 0)]
-        lanes = [w.road.network.get_lane(k) for k in route]
+        lanes = [w.lane(k) for k in route]
         total = sum(ln.length for ln in lanes)
         meet_lane_s = total - (p["meet_at"] + self.start_s)  # along the opposite lanes
         for k in range(p["invaders"]):

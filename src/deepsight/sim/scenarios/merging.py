@@ -69,7 +69,7 @@ class MergerIntoSlowTraffic(Scenario):
             if x >= 0:
                 w.add_vehicle(("m", "b", 1), x, p["slow_speed"], route=[("m", "b", 1)], role="slow")
             else:
-                lane_len = w.road.network.get_lane(("a", "m", 1)).length
+                lane_len = w.lane(("a", "m", 1)).length
                 w.add_vehicle(("a", "m", 1), lane_len + x, p["slow_speed"], route=[("a", "m", 1), ("m", "b", 1)],
                               role="slow")
             x -= p["slow_gap"] + 4.6
@@ -109,14 +109,13 @@ class HighwayCutIn(Scenario):
 
     def update(self, w) -> None:
         p = self.p
-        net = w.road.network
         d_ego = self.merge_s - (w.ego_s + w.ego.LENGTH / 2)  # the ego's front to the merge
         if self.car is None:
             if d_ego > p["trigger"]:
                 return
             # appear on the ramp level with the ego, so that at the ego's speed it merges
             # lead_m ahead of it
-            ramp = net.get_lane(("r", "m", 0))
+            ramp = w.lane(("r", "m", 0))
             d_car = d_ego - p["lead_m"] - 2.3
             v = max(w.ego_speed, 6.0)
             if d_car > ramp.length - 1.0 or d_car < 10.0:
@@ -128,7 +127,7 @@ class HighwayCutIn(Scenario):
             self.car = car
             return
         car = self.car
-        if car not in w.road.vehicles or car.crashed:
+        if car not in w.vehicles or car.crashed:
             return
         if car.lane_index[0] == "r":
             # keep level with the ego until the merge (a forced cut-in: it does not yield)
@@ -200,11 +199,11 @@ class EnterActorFlow(Scenario):
             return  # already slowing down for the junction
         arc = 0.5 * math.pi * (self.j.half - 1.75)  # the right turn to the merge point
         t_ego = (d + 0.5 + arc) / w.ego_speed + p["slack"]
-        lane = w.road.network.get_lane(self.flow[0])
+        lane = w.lane(self.flow[0])
         to_merge = lane.length + 2 * self.j.half  # from the flow lane's start to the merge point
         # the flow car that can make that time with the least change of speed
         best, need = None, 0.0
-        for v in w.road.vehicles:
+        for v in w.vehicles:
             if v.lane_index == self.flow[0]:
                 dist = to_merge - lane.local_coordinates(v.position)[0]
                 speed = dist / t_ego

@@ -57,7 +57,7 @@ class ParkedObstacle(_TwoLanes):
     defaults = {**_TwoLanes.defaults, "lateral": U(0.3, 0.9)}
 
     def place(self, w) -> None:
-        lane = w.road.network.get_lane(("a", "b", 1))
+        lane = w.lane(("a", "b", 1))
         s = self.lane_s(self.p["obstacle_at"])
         w.add_static(CAR, lane.position(s, self.p["lateral"]), lane.heading_at(s), role="parked")
 
@@ -71,7 +71,7 @@ class ConstructionObstacle(_TwoLanes):
     defaults = {**_TwoLanes.defaults, "zone": U(12.0, 22.0)}
 
     def place(self, w) -> None:
-        lane = w.road.network.get_lane(("a", "b", 1))
+        lane = w.lane(("a", "b", 1))
         s0 = self.lane_s(self.p["obstacle_at"])
         h = lane.heading_at(s0)
         w.add_static(BARRIER, lane.position(s0, 0.0), h + math.pi / 2, role="warning")
@@ -112,7 +112,7 @@ class _TwoWays(Scenario):
         p = self.p
         hw = self.headways(w.rng, 30, (p["headway"], p["headway"] + 1.5), p["gap_every"], (p["gap"], p["gap"] + 3.0))
         w.add_flow([("b", "a", 0)], p["flow_speed"], hw, start=0.0, s0=5.0, role="oncoming", priority=False)
-        lane = w.road.network.get_lane(("b", "a", 0))
+        lane = w.lane(("b", "a", 0))
         s = float(w.rng.uniform(40.0, 70.0))
         while s < lane.length - 80.0:
             w.add_vehicle(("b", "a", 0), s, p["flow_speed"], role="oncoming")
@@ -132,7 +132,7 @@ class ParkedObstacleTwoWays(_TwoWays):
     extent = 2.5  # m the obstacle reaches past obstacle_at
 
     def place(self, w) -> None:
-        lane = w.road.network.get_lane(("a", "b", 0))
+        lane = w.lane(("a", "b", 0))
         s = self.lane_s(self.p["obstacle_at"])
         w.add_static(CAR, lane.position(s, self.p["lateral"]), lane.heading_at(s), role="parked")
 
@@ -146,7 +146,7 @@ class AccidentTwoWays(_TwoWays):
     extent = 19.0
 
     def place(self, w) -> None:
-        lane = w.road.network.get_lane(("a", "b", 0))
+        lane = w.lane(("a", "b", 0))
         s = self.lane_s(self.p["obstacle_at"])
         h = lane.heading_at(s)
         w.add_static(EMERGENCY, lane.position(s, 0.3), h, role="police", type_id="vehicle.dodge.charger_police_2020",

@@ -75,7 +75,7 @@ class VanillaSignalizedTurnEncounterRedLight(_Junction):
             def states(a: str, b: str) -> dict[int, str]:
                 return {**{k: a for k in mine}, **{k: b for k in cross}}
 
-            w.signals.schedule(w.t, [(p["yellow"], states("yellow", "red")), (1.0, states("red", "red")),
+            w.schedule_lights(w.t, [(p["yellow"], states("yellow", "red")), (1.0, states("red", "red")),
                                      (p["red"], states("red", "green")), (p["yellow"], states("red", "yellow")),
                                      (1.0, states("red", "red")), (0.0, states("green", "red"))])
 
