@@ -58,19 +58,29 @@ demo: setup
 
 # Paper tables: one Hydra multirun per sweeps/<table>.yaml (rows x seeds; each job trains
 # what is missing and drives it closed loop into the run's results.json), then the tables
-# from every record. `make sweep-world_model ARGS="hydra/launcher=slurm_gpu ..."` passes
-# overrides on; a killed sweep started again does only what is missing.
+# from every record. SIZE picks conf/size/<size>.yaml for every row: small (the laptop
+# recipe, three seeds), smoke (seconds per row, one seed, two routes: `make sweeps reports
+# SIZE=smoke`, about 3 minutes, into runs/smoke), paper (GPUs; see conf/size/paper.yaml).
+# `make sweep-world_model ARGS="hydra/launcher=slurm_gpu ..."` passes overrides on; a
+# killed sweep started again does only what is missing. Each sweep first prints what it
+# has left and its expected wall time; `make plan-world_model` prints only that.
+SIZE   ?= small
+SIZE_DIR := $(if $(filter smoke demo,$(SIZE)),/$(SIZE))
 TABLES := $(basename $(notdir $(wildcard sweeps/*.yaml)))
 sweep-%: setup
-	$(BIN)/python -m deepsight.sweep -m --config-dir sweeps --config-name $* $(ARGS)
+	$(BIN)/python -m deepsight.sweep -m --config-dir sweeps --config-name $* size=$(SIZE) $(ARGS)
+
+plan-%: setup
+	$(BIN)/python -m deepsight.sweep_plan --config-dir sweeps --config-name $* size=$(SIZE) $(ARGS)
 
 # latency last: its adaptive row reads the CoT rate of the main table's `full` on eval
 sweeps: $(addprefix sweep-,$(filter-out latency,$(TABLES))) sweep-latency
 
-# Every table of reports/ from the records that exist (fast: nothing is trained or driven);
-# a cell without records says why.
+# Every table of reports/ (runs/<size>/reports for smoke) from the records that exist
+# (fast: nothing is trained or driven); a cell without records says why.
 reports: setup
-	$(BIN)/python -m deepsight.reports --sweeps sweeps --runs runs --out reports
+	$(BIN)/python -m deepsight.reports --sweeps sweeps --runs runs$(SIZE_DIR) --size $(SIZE) \
+		--out $(if $(SIZE_DIR),runs$(SIZE_DIR)/reports,reports)
 
 clean:
 	rm -rf runs outputs multirun wandb lightning_logs

@@ -13,6 +13,7 @@ defaults:
 out: null          # results folder (null: the Hydra run dir below)
 workers: 2         # processes, one route each at a time; 1 runs in this process
 max_steps: null    # cap on steps per route (null: until a criterion ends it)
+max_routes: null   # drive only the route set's first N routes (null: all)
 video: worst       # MP4 replays into <out>/videos: worst (the 3 lowest DS) | all | none
 
 hydra:

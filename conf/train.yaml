@@ -15,7 +15,8 @@ defaults:
   - trainer: cpu
   - logger: default
   - callbacks: default
-  - size: small  # small (the laptop recipe) | demo (make demo)
+  - size: small  # smoke (seconds) | demo (make demo) | small (the laptop recipe) | paper (GPUs)
+  - optional size_world: ${size}_${world}  # what a size changes in its world group's encoder
   - _self_
 
 # The default recipe's trajectory loss: each action token against a Gaussian of sigma 1 m

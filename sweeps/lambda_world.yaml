@@ -31,4 +31,4 @@ hydra:
   sweeper:
     params:
       row: "0.5,1,2"
-      seed: 0,1,2
+      seed: ${sweep.seeds}

@@ -39,4 +39,4 @@ hydra:
   sweeper:
     params:
       row: expert,cs,vlm,wm,full
-      seed: 0,1,2
+      seed: ${sweep.seeds}

@@ -36,4 +36,4 @@ hydra:
   sweeper:
     params:
       row: expert,cs,vlm,full
-      seed: 0,1,2
+      seed: ${sweep.seeds}

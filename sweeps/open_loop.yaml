@@ -46,4 +46,4 @@ hydra:
   sweeper:
     params:
       row: vlm,vae,full
-      seed: 0,1,2
+      seed: ${sweep.seeds}

@@ -32,4 +32,4 @@ hydra:
   sweeper:
     params:
       row: 1,2
-      seed: 0,1,2
+      seed: ${sweep.seeds}

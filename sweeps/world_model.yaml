@@ -39,4 +39,4 @@ hydra:
   sweeper:
     params:
       row: 1,2,3,4
-      seed: 0,1,2
+      seed: ${sweep.seeds}

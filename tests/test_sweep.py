@@ -5,6 +5,7 @@ results.json, drives reference agents once, and does nothing more when run again
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -106,17 +107,25 @@ def test_a_row_that_is_not_in_the_table_is_named(tmp_path):
     assert done.returncode != 0 and "row='zz' is not a row of the table (rows: ['cs', 'a', 'b'])" in done.stderr
 
 
-def test_every_sweep_file_composes_and_its_grid_matches_its_table():
-    from omegaconf import OmegaConf
+def compose_sweep(sweep_file: Path, overrides: list[str] = ()):
+    """A sweep file composed as `python -m deepsight.sweep --config-dir DIR --config-name
+    NAME` composes it (conf/ on the search path), with its hydra node."""
+    from hydra import compose, initialize_config_dir
 
+    with initialize_config_dir(config_dir=str(sweep_file.parent), version_base="1.3"):
+        return compose(sweep_file.stem, overrides=[f"hydra.searchpath=[file://{ROOT / 'conf'}]", *overrides],
+                       return_hydra_config=True)
+
+
+def test_every_sweep_file_composes_and_its_grid_matches_its_table():
     files = sorted((ROOT / "sweeps").glob("*.yaml"))
     assert files, "sweeps/ holds no table"
     for f in [*files, ROOT / "sweeps" / "demo" / "demo.yaml"]:  # make demo's sweep too
-        cfg = OmegaConf.load(f)
+        cfg = compose_sweep(f, ["row=x"])
         grid = cfg.hydra.sweeper.params
         assert [str(r) for r in str(grid.row).split(",")] == [str(r.id) for r in cfg.table.rows], f
         assert [int(s) for s in str(grid.seed).split(",")] == list(cfg.table.seeds), f
-        assert cfg.table.name == f.stem and cfg.defaults[0] == "sweep_job", f
+        assert cfg.table.name == f.stem and cfg.sweep.size == ("demo" if f.parent.name == "demo" else "small"), f
         for r in cfg.table.rows:
             if r.get("run"):
                 assert (ROOT / "conf" / "ablation" / f"{r.run}.yaml").is_file(), (f, r.run)
@@ -126,21 +135,35 @@ def test_every_sweep_file_composes_and_its_grid_matches_its_table():
                 assert (ROOT / "src" / "deepsight" / "bench" / f"{f.stem}.py").is_file(), (f, r.bench)
         for routes in cfg.routes:
             assert (ROOT / "conf" / "routes" / f"{routes}.yaml").is_file(), (f, routes)
+        smoke = compose_sweep(f, ["row=x", "size=smoke"])  # one seed, its own folders
+        assert str(smoke.hydra.sweeper.params.seed) == "0" and smoke.paths.runs.endswith("runs/smoke"), f
+
+
+def test_the_plan_reads_the_grid_as_the_multirun_does(tmp_path):
+    from deepsight.sweep_plan import grid, plan_sweep
+
+    cfg = compose_sweep(ROOT / "sweeps" / "world_model.yaml", ["row=x", f"paths.root={tmp_path}"])
+    assert grid(cfg, []) == [(r, s) for r in ("1", "2", "3", "4") for s in (0, 1, 2)]
+    assert grid(cfg, ["row=2,4", "seed=1"]) == [("2", 1), ("4", 1)]
+    assert grid(cfg, ["seed=range(0,2)"]) == [(r, s) for r in ("1", "2", "3", "4") for s in (0, 1)]
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        plan = plan_sweep(cfg, ["seed=0"])  # nothing there yet: every row trains, small's costs
+    assert (plan.jobs, plan.trainings, plan.drives, plan.trained, plan.driven) == (4, 4, {"dev10": 4}, 0, 0)
+    assert plan.seconds == 4 * 1320 + 4 * 120 and "expected 1 h 36 min" in plan.line(), plan.line()
 
 
 def test_the_demo_sweep_trains_at_demo_size_in_its_own_folders():
     """make demo: its job composes the training it runs with size=demo, and the data and
     runs it makes stay out of the default recipe's folders (data/clips/embedded, runs/)."""
     from hydra import compose, initialize_config_dir
-    from omegaconf import OmegaConf
 
     from deepsight.sweep import path_overrides, table_spec
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        job = compose("sweep_job", overrides=["row=full"])
-    demo = OmegaConf.load(ROOT / "sweeps" / "demo" / "demo.yaml")
-    job = OmegaConf.merge(job, {k: v for k, v in demo.items() if k not in ("defaults", "hydra")})
+    job = compose_sweep(ROOT / "sweeps" / "demo" / "demo.yaml", ["row=full"])
     spec = table_spec(job)
+    assert spec.size == "demo" and job.paths.runs.endswith("runs/demo")
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         train = compose("train", overrides=[*spec.run_overrides(spec.row("full"), 0), *path_overrides(job)])
         default = compose("train", overrides=["+ablation=full"])
@@ -152,6 +175,80 @@ def test_the_demo_sweep_trains_at_demo_size_in_its_own_folders():
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):  # a size fits every row
         for f in sorted((ROOT / "conf" / "ablation").glob("*.yaml")):
             assert compose("train", overrides=[f"+ablation={f.stem}", "size=demo"]).trainer.max_steps == 250, f
+            smoke = compose("train", overrides=[f"+ablation={f.stem}", "size=smoke"])
+            assert smoke.trainer.max_steps == 4 and smoke.model.tiny_hidden == 64, f
+            if smoke.world.get("encoder") is not None:  # its encoder pretrained 3 steps, whichever kind
+                assert smoke.world.encoder.pretrain.steps == 3, f
+
+
+def test_size_paper_names_each_local_path_it_needs():
+    """size=paper has no default for the real weights and data: resolving the config names
+    the key (before any work), and given them it is the paper's recipe."""
+    import pytest
+    from omegaconf import OmegaConf
+    from omegaconf.errors import InterpolationResolutionError
+
+    from deepsight.config import compose
+
+    paper = ["+ablation=full", "size=paper", "model=qwen2_5_vl_3b", "data=bench2drive"]
+    given = {"model.pretrained": "/m/qwen", "world.encoder.pretrained": "/m/dinov3", "data.clips": "/d/b2d"}
+    for key in given:
+        cfg = compose("train", [*paper, *(f"{k}={v}" for k, v in given.items() if k != key)])
+        with pytest.raises(InterpolationResolutionError, match=f"set {key}=/path"):
+            OmegaConf.to_container(cfg, resolve=True)
+    cfg = OmegaConf.to_container(compose("train", [*paper, *(f"{k}={v}" for k, v in given.items())]), resolve=True)
+    assert cfg["model"]["backbone"] == "qwen2_5_vl_3b" and cfg["optim"]["lr"] == 2e-5
+    assert (cfg["model"]["pretrained"], cfg["world"]["encoder"]["pretrained"], cfg["data"]["clips"]) == tuple(given.values())
+
+
+def test_every_table_at_smoke_size_end_to_end(tmp_path):
+    """size=smoke: each sweeps/<table>.yaml runs as `make sweeps SIZE=smoke` runs it (sim ->
+    two collected clips -> CoT, targets, caches -> tiny trainings -> two-route drives and the
+    benchmark -> records), the plan printed first counts what is left, rows of one config
+    train once, and `make reports SIZE=smoke` writes every table (~3 min)."""
+    env = {**os.environ, "DEEPSIGHT_ROOT": str(tmp_path), "WANDB_MODE": "disabled"}
+    tables = sorted(f.stem for f in (ROOT / "sweeps").glob("*.yaml"))
+    order = [t for t in tables if t != "latency"] + ["latency"]  # latency reads full's eval CoT rate
+    for table in order:
+        done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "-m", "--config-dir", str(ROOT / "sweeps"),
+                               "--config-name", table, "size=smoke"], capture_output=True, text=True, timeout=600,
+                              cwd=tmp_path, env=env)
+        assert done.returncode == 0, table + done.stdout[-3000:] + done.stderr[-3000:]
+        assert done.stdout.startswith(f"sweep {table} (size=smoke): "), done.stdout[:500]
+        plan = done.stdout.splitlines()[0]
+        if table == "lambda_world":  # the first: nothing there yet
+            assert "to do: 3 trainings, 3 dev10 drives; 0 runs and 0 drives already done; expected 39 s" in plan, plan
+        if table == "main_results":  # full was trained by lambda_world (as lambda_1) and is not counted again
+            assert "to do: 2 trainings, 5 eval drives; 1 runs and 0 drives already done; expected 35 s" in plan, plan
+    runs = tmp_path / "runs" / "smoke"
+    real = {p.parent.name: p.resolve().parent.name for p in (runs / "train").glob("*/seed0")}
+    assert len(set(real.values())) == 10, real  # the distinct configs of all tables, trained once each
+    # one config under four names and one under two: the first trained, the others linked
+    assert len({real[n] for n in ("full", "dino_five", "bev_view", "lambda_1")}) == 1, real
+    assert real["no_wm_no_cot"] == real["baseline"] and len(real) == 14, real
+    full = json.loads((runs / "train" / "full" / "seed0" / "results.json").read_text())
+    cl = full["closed_loop"]["eval"]
+    assert cl["routes_expected"] == cl["routes_evaluated"] == 2 and cl["agent"]["replans"] > 0  # size=smoke: 2 routes
+
+    plan = subprocess.run([sys.executable, "-m", "deepsight.sweep_plan", "--config-dir", str(ROOT / "sweeps"),
+                           "--config-name", "world_model", "size=smoke"], capture_output=True, text=True, timeout=300,
+                          cwd=tmp_path, env=env)
+    assert "to do: 0 trainings; 4 runs and 4 drives already done; expected 0 s" in plan.stdout, plan.stdout
+
+    from deepsight.reports.__main__ import main as reports_main
+
+    out = tmp_path / "reports"
+    assert reports_main(["--sweeps", str(ROOT / "sweeps"), "--runs", str(runs), "--out", str(out), "--size", "smoke",
+                         "--override", f"paths.root={tmp_path}"]) == 0
+    for table in tables:
+        for ext in ("md", "tex", "png"):
+            assert (out / f"{table}.{ext}").stat().st_size > 0, (table, ext)
+    md = (out / "main_results.md").read_text()
+    expert = json.loads((runs / "reference" / "expert" / "results.json").read_text())["closed_loop"]["eval"]
+    row = next(x for x in md.splitlines() if x.startswith("| expert |"))
+    assert f"{expert['driving_score']:.2f} (det.)" in row, row
+    row = next(x for x in md.splitlines() if x.startswith("| full |"))
+    assert f"{cl['driving_score']:.2f}" in row and "(n=1 of 3; 2 not trained)" in row, row  # one seed, said so
 
 
 def test_the_latency_table_is_measured_once_and_reported(tmp_path, capsys):

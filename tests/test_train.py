@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from lightning.pytorch.callbacks import ModelCheckpoint
 
 from deepsight.runinfo import RunConfigError
 from deepsight.train import train
@@ -222,6 +223,10 @@ def test_cli_multirun_sweeps_rows_and_seeds(tmp_path, sim_clips):
     assert recs["baseline/seed0"]["hydra"]["choices"]["ablation"] == "baseline"
 
 
+class EveryCheckpoint(ModelCheckpoint):
+    """A user's own checkpoint callback (test_loggers_and_callbacks_are_built_from_their_groups)."""
+
+
 def test_loggers_and_callbacks_are_built_from_their_groups(tmp_path):
     """conf/logger and conf/callbacks: `_target_` nodes, instantiated into the run folder."""
     from lightning.pytorch.callbacks import (
@@ -244,6 +249,10 @@ def test_loggers_and_callbacks_are_built_from_their_groups(tmp_path):
     built = build_callbacks(more.callbacks, tmp_path, progress_bar=False)
     assert [type(c) for c in built] == [ModelCheckpoint, EarlyStopping]
     assert Path(built[0].dirpath) == tmp_path / "elsewhere"  # a dirpath set in the config is kept
+    # chosen by type, not by name: a checkpoint subclass under any key also writes into the run
+    mine = compose_train(["~callbacks.checkpoint", "+callbacks.mine={_target_: tests.test_train.EveryCheckpoint}"])
+    built = build_callbacks(mine.callbacks, tmp_path, progress_bar=False)
+    assert isinstance(built[-1], EveryCheckpoint) and Path(built[-1].dirpath) == tmp_path / "checkpoints"
     csv_only = compose_train(["logger=csv"])
     assert csv_only.logger.wandb is None and cfg.logger.wandb.mode in ("offline", "online", "disabled")
     loggers = build_loggers(csv_only.logger, tmp_path, "x-seed0", {})

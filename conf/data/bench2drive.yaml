@@ -5,7 +5,7 @@ defaults:
   - embedded
   - _self_
 name: bench2drive
-clips: ???
+clips: ${required:'data.clips=/path/to/bench2drive (a folder of downloaded Bench2Drive clips)'}
 # Bench2Drive's theta is the compass heading (0 = north = CARLA -y), so yaw = theta - pi/2
 # (see carla_garage's coordinate-system notes). Checked against real clips by the
 # real-data issue; until then treat it as documented, not verified.

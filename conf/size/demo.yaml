@@ -15,3 +15,7 @@ data:
 trainer:
   max_steps: 250
   val_check_interval: 250
+sweep:  # what this size changes in a table sweep (see conf/size/smoke.yaml)
+  size: demo
+  seeds: "0"
+  cost_s: {train: 200, dev10: 50, eval: null, bench: null}

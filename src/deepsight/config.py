@@ -24,6 +24,16 @@ class ConfigError(ValueError):
     """A config key that is unknown, missing or out of range; the message names the key."""
 
 
+def _required(hint: str) -> Any:
+    raise ConfigError(f"this key has no default: set {hint}")
+
+
+# `key: ${required:'key=/path (what it is)'}` in a YAML: a value the user must give. (A
+# `???` cannot do this in a group that extends another: merging leaves the value below it.)
+if not OmegaConf.has_resolver("required"):
+    OmegaConf.register_new_resolver("required", _required)
+
+
 def to_plain(cfg: Any) -> Any:
     """OmegaConf nodes -> plain dicts/lists (resolved); anything else unchanged."""
     if isinstance(cfg, DictConfig) or OmegaConf.is_config(cfg):

@@ -417,6 +417,19 @@ def _instantiate(plain: dict) -> Agent:
     return agent
 
 
+def selected_routes(cfg: Any) -> list[RouteSpec]:
+    """The route set's routes, or its first `max_routes` (a smoke run's two)."""
+    from deepsight.sim.routes import load_routes
+
+    routes = load_routes(cfg.routes)
+    n = cfg.get("max_routes")
+    if n is not None:
+        if int(n) < 1:
+            raise ValueError(f"max_routes must be >= 1 (or null: every route), got {n}")
+        routes = routes[: int(n)]
+    return routes
+
+
 def evaluation_identity(cfg: Any, agent_name: str, routes: list[RouteSpec] | None = None) -> dict:
     """What drives an evaluation, recorded in its folder (evaluate.json) and compared before
     a folder is resumed or a sweep reuses its figures: the agent config and name, the
@@ -424,9 +437,7 @@ def evaluation_identity(cfg: Any, agent_name: str, routes: list[RouteSpec] | Non
     count or the videos: those do not change a route's record."""
     from omegaconf import OmegaConf
 
-    from deepsight.sim.routes import load_routes
-
-    routes = load_routes(cfg.routes) if routes is None else routes
+    routes = selected_routes(cfg) if routes is None else routes
     return {"agent": OmegaConf.to_container(cfg.agent, resolve=True), "agent_name": agent_name,
             "routes": [route_id(r) for r in routes], "sim": OmegaConf.to_container(cfg.sim, resolve=True),
             "max_steps": cfg.max_steps, "checkpoint": checkpoint_stamp(cfg.agent)}
@@ -443,9 +454,7 @@ def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str)
     drive the pending routes, score, write the replays `cfg.video` asks for."""
     from omegaconf import OmegaConf
 
-    from deepsight.sim.routes import load_routes
-
-    routes = load_routes(cfg.routes)
+    routes = selected_routes(cfg)
     world_cfg = WorldConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True), where="conf/sim")
     sensors_cfg = OmegaConf.to_container(cfg.sensors, resolve=True) if cfg.get("sensors") is not None else None
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")

@@ -54,8 +54,8 @@ def hydra_facts() -> dict[str, Any]:
 # Keys that do not change what a run learns: its label, where files go, logging, how many
 # threads or loader workers, and how missing clips would be collected (the clips themselves
 # are fingerprinted separately). Everything else is part of the run's identity.
-NEUTRAL_KEYS = ("name", "overwrite", "ckpt_path", "threads", "require_prepared", "paths", "logger", "callbacks", "trainer.enable_progress_bar",
-                "trainer.log_every_n_steps", "data.num_workers", "data.collect", "data.collect_if_missing")
+NEUTRAL_KEYS = ("name", "overwrite", "ckpt_path", "threads", "require_prepared", "paths", "logger", "callbacks",
+                "sweep", "trainer.enable_progress_bar", "trainer.log_every_n_steps", "data.num_workers", "data.collect", "data.collect_if_missing")
 # Resuming may extend a run (more steps); anything else must match the run it continues.
 RESUME_MAY_CHANGE = ("trainer.max_steps",)
 

@@ -44,6 +44,7 @@ class TrainConfig:
     trainer: Any = None
     logger: Any = None
     callbacks: Any = None
+    sweep: Any = None  # the size's settings for table sweeps (conf/size/*.yaml; deepsight.sweep reads them)
 
 
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)

@@ -60,15 +60,25 @@ class SweepError(ValueError):
     """A sweep file or job that cannot run; names the file, row or key."""
 
 
+def size_settings(cfg: DictConfig) -> DictConfig:
+    """What the job's size changes in the sweep: the `sweep:` node of conf/size/<size>.yaml."""
+    if cfg.get("sweep") is None or cfg.sweep.get("size") is None:
+        raise SweepError("the sweep has no size settings: conf/size/<size>.yaml must hold a sweep: node naming "
+                         "its size (see conf/size/smoke.yaml)")
+    return cfg.sweep
+
+
 def table_spec(cfg: DictConfig) -> TableSpec:
     """The sweep file's table, checked by the parser `deepsight.reports` uses (so the job
-    and the report read a row the same way), with this job's train_overrides."""
+    and the report read a row the same way), with this job's size, train_overrides and
+    benchmark arguments (the file's, then its size's)."""
     if cfg.get("table") is None:
         raise SweepError("no table: run a sweep file, e.g. python -m deepsight.sweep -m --config-dir sweeps "
                          "--config-name world_model")
-    node = {"table": OmegaConf.to_container(cfg.table, resolve=True),
+    node = {"table": OmegaConf.to_container(cfg.table, resolve=True), "size": str(size_settings(cfg).size),
             "train_overrides": OmegaConf.to_container(cfg.train_overrides, resolve=True),
-            "bench_args": OmegaConf.to_container(cfg.bench_args, resolve=True)}
+            "bench_args": [*OmegaConf.to_container(cfg.bench_args, resolve=True),
+                           *size_settings(cfg).get("bench_args", [])]}
     try:
         return parse_spec(node, Path(f"sweeps/{cfg.table.get('name')}.yaml"))
     except ReportSpecError as e:
@@ -127,8 +137,12 @@ def path_overrides(cfg: DictConfig) -> list[str]:
 
 
 def eval_config(cfg: DictConfig, agent: str, routes: str, out: Path, extra: list[str]) -> DictConfig:
+    """The evaluation of `routes` by `agent`: the size's route cap and overrides, then `extra`."""
+    size = size_settings(cfg)
+    cap = [f"max_routes={size.max_routes}"] if size.get("max_routes") is not None else []
     return compose("evaluate", overrides=[f"agent={agent}", f"routes={routes}", f"out={out}", "video=none",
-                                          f"workers={cfg.workers}", *path_overrides(cfg), *extra])
+                                          f"workers={cfg.workers}", *path_overrides(cfg), *cap,
+                                          *size.get("eval_overrides", []), *extra])
 
 
 def shared_run(runs: Path, seed: int, want: str, name: str) -> Path | None:

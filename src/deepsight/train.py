@@ -91,18 +91,25 @@ def keep_earlier_csv(csv_dir: Path) -> Path | None:
     log.info("kept the earlier attempt's metrics as %s", kept)
     return kept
 
+def _makes(make: Any, cls: type) -> bool:
+    """Whether an instantiated partial builds a `cls` (a target may also be a function)."""
+    return isinstance(make.func, type) and issubclass(make.func, cls)
+
+
 def build_loggers(nodes: DictConfig | None, run_dir: Path, run_name: str, config: dict[str, Any]) -> list[Logger]:
-    """The `logger` group's loggers (null entries skipped), all saving into `run_dir`."""
+    """The `logger` group's loggers (null entries skipped), all saving into `run_dir`; a W&B
+    logger also gets the run's name and resolved config (whatever its YAML key)."""
     loggers: list[Logger] = []
     for node in (nodes or {}).values():
         if node is None:
             continue
+        # partial, then called: `config` is also instantiate's own first parameter
+        make = instantiate(node, _convert_="all", _partial_=True)
         extra: dict[str, Any] = {}
-        if str(node.get("_target_", "")).endswith("WandbLogger"):
+        if _makes(make, WandbLogger):
             # offline also keeps Lightning from trying to upload checkpoints
             extra = {"name": run_name, "config": config, "offline": node.get("mode") == "offline"}
-        # partial, then called: `config` is also instantiate's own first parameter
-        logger = instantiate(node, _convert_="all", _partial_=True)(save_dir=str(run_dir), **extra)
+        logger = make(save_dir=str(run_dir), **extra)
         if isinstance(logger, CSVLogger):
             keep_earlier_csv(Path(logger.log_dir))
         loggers.append(logger)
@@ -116,13 +123,13 @@ def build_callbacks(nodes: DictConfig | None, run_dir: Path, progress_bar: bool)
     for node in (nodes or {}).values():
         if node is None:
             continue
-        extra = {}
-        if str(node.get("_target_", "")).endswith("ModelCheckpoint") and node.get("dirpath") is None:
-            extra = {"dirpath": run_dir / "checkpoints"}
-        cb = instantiate(node, _convert_="all", **extra)
-        if isinstance(cb, ProgressBar) and not progress_bar:
+        make = instantiate(node, _convert_="all", _partial_=True)
+        if _makes(make, ProgressBar) and not progress_bar:
             continue
-        callbacks.append(cb)
+        extra = {}
+        if _makes(make, ModelCheckpoint) and node.get("dirpath") is None:
+            extra = {"dirpath": run_dir / "checkpoints"}
+        callbacks.append(make(**extra))
     return callbacks
 
 

@@ -6,15 +6,12 @@
 #   python -m deepsight.sweep -m --config-dir sweeps/demo --config-name demo
 defaults:
   - sweep_job
+  # every row at size=demo (conf/size/demo.yaml; the full row's DINO target encoder
+  # pretrained 100 steps, conf/size_world/demo_dinov3.yaml), in data/demo and runs/demo
+  - override size: demo
   - _self_
 
-# the same folders as conf/size/demo.yaml (the job hands its paths to the runs it composes)
-paths:
-  data: ${paths.root}/data/demo
-  runs: ${paths.root}/runs/demo
 routes: [dev10]
-# size=demo for every row; the full row's DINO target encoder pretrained 100 steps, not 600
-train_overrides: [size=demo, world.encoder.pretrain.steps=100, world.encoder.pretrain.warmup_steps=10]
 wandb:
   enabled: false
 

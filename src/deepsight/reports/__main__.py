@@ -1,4 +1,4 @@
-"""`python -m deepsight.reports [--sweeps sweeps] [--runs runs] [--out reports] [TABLE ...]`:
+"""`python -m deepsight.reports [--sweeps sweeps] [--runs runs] [--out reports] [--size S] [TABLE ...]`:
 write reports/<table>.{md,tex,png} for every table (or the named ones) and print one line
 per table with its filled and missing cells and unreadable records, so a gap is seen at
 the terminal and not only inside the report.
@@ -47,10 +47,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--override", action="append", default=[], metavar="KEY=VALUE",
                         help="added when composing each row's run, e.g. paths.data=/big/disk when the sweep ran "
                              "with its clips there (repeatable)")
+    parser.add_argument("--size", default=None,
+                        help="the size the sweeps ran at (size=smoke etc.; default: each file's own size, else "
+                             "small): each row's run is composed with it")
     parser.add_argument("tables", nargs="*", metavar="TABLE", help="table names (default: every table)")
     args = parser.parse_args(argv)
     try:
-        specs = load_specs(args.sweeps)
+        specs = load_specs(args.sweeps, args.size)
     except ReportSpecError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -93,6 +93,7 @@ class TableSpec:
     claims: tuple[Claim, ...] = ()
     notes: str = ""
     train_overrides: tuple[str, ...] = ()  # the sweep file's, added to every row's training
+    size: str = "small"  # every row's training size (conf/size/), handed on as size=<size>
     bench_args: tuple[str, ...] = ()  # the sweep file's arguments of its benchmark (bench rows)
 
     def run_overrides(self, row: Row, seed: int) -> list[str]:
@@ -100,7 +101,7 @@ class TableSpec:
         job trains it so, and the reports compare each record's config with it."""
         if row.run is None:
             raise ReportSpecError(f"{self.path}: row {row.id} is a reference agent, not a trained run")
-        return [f"+ablation={row.run}", f"seed={seed}", *self.train_overrides]
+        return [f"+ablation={row.run}", f"seed={seed}", f"size={self.size}", *self.train_overrides]
 
     def column(self, key: str) -> Column:
         return next(c for c in self.columns if c.key == key)
@@ -202,15 +203,18 @@ def _unique(keys: list[str], what: str, path: Path) -> None:
         seen.add(key)
 
 
-def load_spec(path: str | Path) -> TableSpec:
-    """The checked `table:` node of one sweep file (its `hydra:` and `defaults:` are not ours)."""
+def load_spec(path: str | Path, size: str | None = None) -> TableSpec:
+    """The checked `table:` node of one sweep file (its `hydra:` and `defaults:` are not ours);
+    its rows train at the file's own `size`, else at `size` (the sweep's size=, default small)."""
     path = Path(path)
     try:
         cfg = OmegaConf.load(path)
         node = {k: OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
-                for k in ("table", "train_overrides") if k in cfg}  # bench_args: the sweep job's
+                for k in ("table", "train_overrides", "size") if k in cfg}  # bench_args: the sweep job's
     except Exception as e:  # YAML syntax, a broken interpolation: a spec error of this file
         raise ReportSpecError(f"{path}: cannot read table: {e}") from e
+    if size is not None and "size" not in node:
+        node["size"] = size
     return parse_spec(node, path)
 
 
@@ -222,6 +226,9 @@ def parse_spec(sweep: Any, path: Path) -> TableSpec:
         raise ReportSpecError(f"{path}: missing key table (a mapping)")
     overrides = sweep.get("train_overrides") or []
     bench_args = sweep.get("bench_args") or []
+    size = sweep.get("size") or "small"
+    if not isinstance(size, str):
+        raise ReportSpecError(f"{path}: size must be the name of a conf/size/ file, got {size!r}")
     if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
         raise ReportSpecError(f"{path}: train_overrides must be a list of key=value strings, got {overrides!r}")
     if not isinstance(bench_args, list) or not all(isinstance(o, str) for o in bench_args):
@@ -252,10 +259,10 @@ def parse_spec(sweep: Any, path: Path) -> TableSpec:
     return TableSpec(name=name, path=path, paper_label=str(_need(node, "paper_label", "table", path)),
                      caption=str(_need(node, "caption", "table", path)), seeds=tuple(seeds), describe=describe,
                      columns=columns, rows=rows, claims=claims, notes=str(node.get("notes") or "").strip(),
-                     train_overrides=tuple(overrides), bench_args=tuple(bench_args))
+                     train_overrides=tuple(overrides), bench_args=tuple(bench_args), size=size)
 
 
-def load_specs(sweeps_dir: str | Path) -> list[TableSpec]:
+def load_specs(sweeps_dir: str | Path, size: str | None = None) -> list[TableSpec]:
     """Every sweeps/*.yaml, sorted by name. Each must hold a `table:` node: a sweep file
     that is no table would otherwise vanish from `make reports` without a word."""
-    return [load_spec(p) for p in sorted(Path(sweeps_dir).glob("*.yaml"))]
+    return [load_spec(p, size) for p in sorted(Path(sweeps_dir).glob("*.yaml"))]
