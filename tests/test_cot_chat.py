@@ -46,10 +46,11 @@ class FakeChat:
         class Handler(BaseHTTPRequestHandler):
             def do_POST(self) -> None:  # noqa: N802 (http.server's name)
                 body = self.rfile.read(int(self.headers["Content-Length"]))
-                fake.requests.append({"path": self.path, "headers": dict(self.headers), "body": json.loads(body)})
+                headers = {k.title(): v for k, v in self.headers.items()}  # HTTP names are case-blind
+                fake.requests.append({"path": self.path, "headers": headers, "body": json.loads(body)})
                 status, reply = fake.script.pop(0) if fake.script else (200, completion(ANSWER))
                 if callable(reply):
-                    reply = reply(dict(self.headers))
+                    reply = reply(headers)
                 data = reply if isinstance(reply, bytes) else json.dumps(reply).encode()
                 time.sleep(fake.delay)
                 try:
@@ -86,7 +87,7 @@ def server(monkeypatch: pytest.MonkeyPatch) -> Iterator[FakeChat]:
 
 
 def chat(url: str, **kw: Any) -> ChatAnnotator:
-    return ChatAnnotator(ChatConfig(url=url, model="test-vlm", timeout_s=5, retries=2, backoff_s=0.0, **kw))
+    return ChatAnnotator(ChatConfig(url=url, model="test-vlm", timeout_s=5, retries=2, **kw))
 
 
 def clip_of(tmp_path: Path, n: int = 25) -> Path:
@@ -127,11 +128,11 @@ def test_request_format(server: FakeChat, tmp_path: Path) -> None:
 def test_http_500_then_success_is_retried(server: FakeChat, tmp_path: Path, caplog) -> None:
     clip = clip_of(tmp_path, 3)
     server.script = [(500, {"error": "overloaded"})]
-    with caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.INFO):
         idx = annotate_clips([clip], chat(server.url), tmp_path / "cache", frames=[(clip, 2)], progress=False)
     assert len(server.requests) == 2
     assert idx.get(clip, 2).kept and idx.report.annotator_errors == {}
-    assert "http_500" in caplog.text and "retrying" in caplog.text
+    assert "Retrying request" in caplog.text  # the openai client's retry, logged
 
 
 def test_failures_are_counted_per_frame_and_not_cached(server: FakeChat, tmp_path: Path) -> None:
@@ -156,7 +157,7 @@ def test_failures_are_counted_per_frame_and_not_cached(server: FakeChat, tmp_pat
 def test_timeout_and_unreachable_server(server: FakeChat, tmp_path: Path) -> None:
     clip = clip_of(tmp_path, 2)
     server.delay = 1.0
-    slow = ChatAnnotator(ChatConfig(url=server.url, model="m", timeout_s=0.2, retries=1, backoff_s=0.0))
+    slow = ChatAnnotator(ChatConfig(url=server.url, model="m", timeout_s=0.2, retries=1))
     idx = annotate_clips([clip], slow, tmp_path / "cache", frames=[(clip, 1)], progress=False)
     assert idx.report.annotator_errors == {"timeout": 1} and len(server.requests) == 2
     with socket.socket() as s:  # a port nobody listens on
@@ -179,10 +180,10 @@ def test_api_key_never_reaches_logs_reports_or_cache(server: FakeChat, tmp_path:
     server.script = [_echo_auth(500), _echo_auth(400)]  # frame 0 retried then fails; frames 1-3 fine
     out = tmp_path / "report.json"
     rc = main([str(tmp_path / "clips"), "--annotator", "chat", "--quiet", "--out", str(out),
-               f"cot.chat.url={server.url}", "cot.chat.model=test-vlm", "cot.chat.backoff_s=0",
+               f"cot.chat.url={server.url}", "cot.chat.model=test-vlm",
                f"paths.root={tmp_path}"])
     assert rc == 1  # one frame failed: the exit status says so
-    assert "***" in caplog.text  # the echoed header was logged, scrubbed
+    assert "Retrying request" in caplog.text  # the client (and httpx) logged at DEBUG: checked for the key below
     printed = capsys.readouterr()
     report = json.loads(out.read_text())
     assert report["report"]["annotator_errors"] == {"http_400": 1}

@@ -9,23 +9,22 @@ An annotator is anything with `name`, `version`, `fingerprint()` and
   (`LONG_TAIL_CUES`) make a frame complex; everything else is simple.
 - `ChatAnnotator`: asks an OpenAI-compatible `/v1/chat/completions` server (the paper
   used Qwen3-VL-235B) with the front camera now and a few history frames as base64 data
-  URLs. Transport failures raise `AnnotatorError` with a code; the pipeline counts them.
+  URLs, through the `openai` client (the optional `chat` extra: `pip install -e ".[chat]"`),
+  which retries timeouts, connection errors, 408/409/429 and 5xx with its own exponential
+  backoff (honouring Retry-After). What still fails raises `AnnotatorError` with a code;
+  the pipeline counts them.
 """
 
 from __future__ import annotations
 
 import base64
 import hashlib
-import http.client
 import json
 import logging
 import math
 import os
 import random
-import time
-import urllib.error
 import urllib.parse
-import urllib.request
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -380,8 +379,7 @@ class ChatConfig:
     model: str = "Qwen3-VL-235B-A22B-Instruct"
     api_key_env: str | None = "DEEPSIGHT_COT_API_KEY"  # None: the server needs no key
     timeout_s: float = 60.0
-    retries: int = 3  # extra attempts after the first, for timeouts, network errors, 429 and 5xx
-    backoff_s: float = 2.0  # wait before retry k is backoff_s * 2**k
+    retries: int = 3  # extra attempts after the first (the openai client's max_retries)
     camera: str = "rgb_front"
     history_offsets: tuple[int, ...] = (20, 10, 5)  # frames before t (at 10 Hz: 2.0, 1.0, 0.5 s)
     max_tokens: int = 400
@@ -417,6 +415,16 @@ class ChatAnnotator:
                 raise ValueError(
                     f"environment variable {cfg.api_key_env} (cot.chat.api_key_env) is not set: export "
                     "the API key there, or set cot.chat.api_key_env=null for a server without a key")
+        try:
+            import openai
+        except ImportError as e:
+            raise ImportError('the chat annotator needs the openai client: pip install -e ".[chat]"') from e
+        self._openai = openai
+        base = urllib.parse.urlunsplit(parts._replace(path=path[: -len("/chat/completions")]))
+        self._client = openai.OpenAI(base_url=base, api_key=self._key or "none", timeout=cfg.timeout_s,
+                                     max_retries=cfg.retries)
+        # a server without a key gets no Authorization header at all (not the placeholder)
+        self._headers = {} if self._key else {"Authorization": openai.Omit()}
 
     def __repr__(self) -> str:
         return f"ChatAnnotator(url={display_url(self.endpoint)!r}, model={self.cfg.model!r})"
@@ -466,46 +474,24 @@ class ChatAnnotator:
         return text.replace(self._key, "***") if self._key else text
 
     def _post(self, body: dict[str, Any], where: str) -> dict[str, Any]:
-        """POST with retries on timeouts, network errors, 429 and 5xx (exponential backoff)."""
-        data = json.dumps(body).encode()
-        headers = {"Content-Type": "application/json"}
-        if self._key:
-            headers["Authorization"] = f"Bearer {self._key}"
-        url = display_url(self.endpoint)
-        for attempt in range(self.cfg.retries + 1):
-            req = urllib.request.Request(self.endpoint, data=data, headers=headers, method="POST")
-            wait = self.cfg.backoff_s * 2**attempt
-            try:
-                with urllib.request.urlopen(req, timeout=self.cfg.timeout_s) as resp:
-                    raw = resp.read()
-            except urllib.error.HTTPError as e:
-                try:
-                    text = e.read()[:200].decode("utf-8", "replace")
-                except (OSError, http.client.HTTPException):
-                    text = "(no body)"
-                err = AnnotatorError(f"http_{e.code}", self._scrub(f"{where}: HTTP {e.code} from {url}: {text}"))
-                retry = e.code == 429 or e.code >= 500
-                after = e.headers.get("Retry-After", "") if e.headers else ""
-                if retry and after.isdigit():
-                    wait = max(wait, min(float(after), 60.0))
-            except TimeoutError as e:
-                err, retry = AnnotatorError("timeout", f"{where}: no reply from {url} in {self.cfg.timeout_s} s ({e})"), True
-            except urllib.error.URLError as e:
-                code = "timeout" if isinstance(e.reason, TimeoutError) else "network"
-                err, retry = AnnotatorError(code, self._scrub(f"{where}: cannot reach {url} ({e.reason})")), True
-            except (OSError, http.client.HTTPException) as e:  # reset or cut off mid-reply
-                err, retry = AnnotatorError("network", self._scrub(f"{where}: {url}: {e}")), True
-            else:
-                try:
-                    reply = json.loads(raw)
-                except ValueError as e:
-                    raise AnnotatorError("malformed_response", f"{where}: reply from {url} is not JSON ({e})") from e
-                if not isinstance(reply, dict):
-                    raise AnnotatorError("malformed_response", f"{where}: reply from {url} is not a JSON object")
-                return reply
-            if not retry or attempt == self.cfg.retries:
-                raise err
-            log.warning("cot chat %s (attempt %d/%d): %s; retrying in %.1f s",
-                        err.code, attempt + 1, self.cfg.retries + 1, err, wait)
-            time.sleep(wait)
-        raise AssertionError("unreachable")  # the loop either returns or raises
+        """The reply as a JSON object; the client has retried what is worth retrying, so a
+        failure here is this frame's (AnnotatorError with a code)."""
+        openai, url = self._openai, display_url(self.endpoint)
+        try:
+            raw = self._client.chat.completions.with_raw_response.create(**body, extra_headers=self._headers)
+        except openai.APITimeoutError as e:  # before APIConnectionError: it is one
+            raise AnnotatorError("timeout", f"{where}: no reply from {url} in {self.cfg.timeout_s} s ({e})") from e
+        except openai.APIConnectionError as e:
+            reason = e.__cause__ or e
+            raise AnnotatorError("network", self._scrub(f"{where}: cannot reach {url} ({reason})")) from e
+        except openai.APIStatusError as e:
+            text = e.response.text[:200] if e.response is not None else "(no body)"
+            raise AnnotatorError(f"http_{e.status_code}",
+                                 self._scrub(f"{where}: HTTP {e.status_code} from {url}: {text}")) from e
+        try:
+            reply = json.loads(raw.http_response.text)
+        except ValueError as e:
+            raise AnnotatorError("malformed_response", f"{where}: reply from {url} is not JSON ({e})") from e
+        if not isinstance(reply, dict):
+            raise AnnotatorError("malformed_response", f"{where}: reply from {url} is not a JSON object")
+        return reply
