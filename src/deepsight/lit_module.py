@@ -12,7 +12,8 @@ import numpy as np
 import torch
 
 from deepsight.conventions import constant_velocity
-from deepsight.metrics.open_loop import collision_rates, l2_at, l2_errors, manoeuvre_masks
+from deepsight.metrics.open_loop import collision_flags, l2_errors
+from deepsight.metrics.validation import OpenLoopValidation
 
 
 @dataclass
@@ -47,7 +48,7 @@ class DeepSightLitModule(L.LightningModule):
         self.optim = optim
         self.total_steps = max(1, total_steps)
         self.decode_val = decode_val
-        self._val: dict[str, list] = {}
+        self.val_open_loop = OpenLoopValidation(dt=model.cfg.actions.dt)  # gathered across ranks under DDP
         self.decode_failures: dict[str, int] = {}  # reason -> count, of the last validation
         self.start_step = 0  # > 0 when the run resumed from a checkpoint
 
@@ -63,7 +64,7 @@ class DeepSightLitModule(L.LightningModule):
         return out.loss
 
     def on_validation_epoch_start(self) -> None:
-        self._val = {"l2": [], "l2_cv": [], "fail": [], "gt": [], "speed": [], "pred": [], "boxes": []}
+        self.val_open_loop.reset()
         self.decode_failures = {}
 
     def validation_step(self, batch: Any, batch_idx: int) -> None:
@@ -77,43 +78,20 @@ class DeepSightLitModule(L.LightningModule):
         preds = self.model.predict(batch)
         gt = batch.waypoints.detach().cpu().numpy()  # [B, 4, 2]
         pred = np.stack([p.waypoints for p in preds])
-        self._val["l2"].append(l2_errors(pred, gt))
-        self._val["l2_cv"].append(l2_errors(constant_velocity(batch.speed.cpu().numpy()), gt))
-        self._val["gt"].append(gt)
-        self._val["speed"].append(batch.speed.cpu().numpy())
-        if batch.meta and all("future_boxes" in m for m in batch.meta):
-            self._val["pred"].append(pred)
-            self._val["boxes"] += [m["future_boxes"] for m in batch.meta]
-        self._val["fail"] += [not p.ok for p in preds]
+        speed = batch.speed.cpu().numpy()
+        boxed = bool(batch.meta) and all("future_boxes" in m for m in batch.meta)
+        flags = collision_flags(pred, gt, [m["future_boxes"] for m in batch.meta]) if boxed else None
+        self.val_open_loop.update(l2_errors(pred, gt), l2_errors(constant_velocity(speed), gt), gt, speed,
+                                  sum(not p.ok for p in preds), flags)
         for p in preds:
             if not p.ok:
                 self.decode_failures[p.reason] = self.decode_failures.get(p.reason, 0) + 1
 
     def on_validation_epoch_end(self) -> None:
-        if not self._val.get("l2"):
+        if not self.val_open_loop.update_count:
             return
-        l2 = np.concatenate(self._val["l2"])  # [N, 4]: error at 0.5, 1.0, 1.5, 2.0 s
-        cv = np.concatenate(self._val["l2_cv"])
-        for i, t in enumerate(("0.5s", "1s", "1.5s", "2s")):  # both nuScenes conventions (metrics.open_loop)
-            self.log(f"val/l2_{t}", l2_at(l2, i + 1, "uniad"))  # UniAD: the error at t
-            self.log(f"val/l2_stp3_{t}", l2_at(l2, i + 1, "stp3"))  # ST-P3 / VAD: the mean up to t
-        self.log("val/l2_avg", float(l2.mean()), prog_bar=True)
-        self.log("val/l2_cv_avg", float(cv.mean()))
-        self.log("val/l2_ratio_to_cv", float(l2.mean() / max(cv.mean(), 1e-6)))
-        # the manoeuvres closed loop hinges on, where the all-sample average hides them
-        masks = manoeuvre_masks(np.concatenate(self._val["gt"]), np.concatenate(self._val["speed"]))
-        for name, mask in masks.items():
-            self.log(f"val/{name}_samples", float(mask.sum()))
-            if mask.any():
-                self.log(f"val/l2_{name}", float(l2[mask].mean()))
-                self.log(f"val/l2_{name}_ratio_to_cv", float(l2[mask].mean() / max(cv[mask].mean(), 1e-6)))
-        if self._val["boxes"] and len(self._val["boxes"]) == len(l2):  # every sample has its agents' boxes
-            rates = collision_rates(np.concatenate(self._val["pred"]), np.concatenate(self._val["gt"]),
-                                    self._val["boxes"], dt=self.model.cfg.actions.dt)
-            for name, value in rates.items():  # col_<t>: UniAD; col_stp3_<t>: ST-P3 (metrics.open_loop)
-                self.log(f"val/{name}", value)
-        self.log("val/decode_failures", float(np.sum(self._val["fail"])))
-        self.log("val/samples", float(len(l2)))
+        for name, value in self.val_open_loop.compute().items():  # every rank's samples (torchmetrics)
+            self.log(f"val/{name}", value, prog_bar=name == "l2_avg")
 
     def configure_optimizers(self):
         params = [p for p in self.model.parameters() if p.requires_grad]

@@ -85,14 +85,21 @@ def collision_steps(traj: np.ndarray, boxes: FutureBoxes, kinds: tuple[int, ...]
     return np.array(hits, dtype=bool)
 
 
-def collision_rates(pred: np.ndarray, gt: np.ndarray, boxes: list[FutureBoxes], dt: float = 0.5) -> dict[str, float]:
+def collision_flags(pred: np.ndarray, gt: np.ndarray, boxes: list[FutureBoxes]) -> np.ndarray:
+    """[N, 3, T] bool per sample and step: the plan hits a vehicle (UniAD's count), the plan
+    hits a vehicle or walker (ST-P3's), the ground truth itself hits one (ST-P3 leaves those
+    steps out). pred, gt [N, T, 2]. Per sample, so shards of a validation set concatenate."""
+    return np.stack([np.stack([collision_steps(p, b, (VEHICLE,)), collision_steps(p, b, (VEHICLE, WALKER)),
+                               collision_steps(g, b, (VEHICLE, WALKER))])
+                     for p, g, b in zip(pred, gt, boxes, strict=True)]).reshape(len(pred), 3, -1)
+
+
+def rates_from_flags(flags: np.ndarray, dt: float = 0.5) -> dict[str, float]:
     """`col_<t>` (UniAD: vehicles, at step t, all samples) and `col_stp3_<t>` (ST-P3:
-    vehicles and walkers, mean over the first steps up to t, steps where the ground
-    truth collides left out), t = 0.5 s .. T * dt, in 0..1; `col_gt_steps` counts the
-    left-out steps. pred, gt [N, T, 2]."""
-    uniad = np.stack([collision_steps(p, b, (VEHICLE,)) for p, b in zip(pred, boxes, strict=True)])
-    stp3 = np.stack([collision_steps(p, b, (VEHICLE, WALKER)) for p, b in zip(pred, boxes, strict=True)])
-    gt_hit = np.stack([collision_steps(g, b, (VEHICLE, WALKER)) for g, b in zip(gt, boxes, strict=True)])
+    vehicles and walkers, mean over the first steps up to t, steps where the ground truth
+    collides left out), t = 0.5 s .. T * dt, in 0..1; `col_gt_steps` counts the left-out
+    steps. flags [N, 3, T] from `collision_flags`."""
+    uniad, stp3, gt_hit = (np.asarray(flags[:, i], dtype=bool) for i in range(3))
     out: dict[str, float] = {"col_gt_steps": float(gt_hit.sum())}
     for k in range(1, uniad.shape[1] + 1):
         t = f"{k * dt:g}s"
@@ -100,3 +107,8 @@ def collision_rates(pred: np.ndarray, gt: np.ndarray, boxes: list[FutureBoxes], 
         keep = ~gt_hit[:, :k]
         out[f"col_stp3_{t}"] = float(stp3[:, :k][keep].mean()) if keep.any() else float("nan")
     return out
+
+
+def collision_rates(pred: np.ndarray, gt: np.ndarray, boxes: list[FutureBoxes], dt: float = 0.5) -> dict[str, float]:
+    """`rates_from_flags` of `collision_flags`: both conventions over the samples given."""
+    return rates_from_flags(collision_flags(pred, gt, boxes), dt)

@@ -1,0 +1,74 @@
+"""The open-loop validation figures as a torchmetrics `Metric`: correct under DDP.
+
+Each rank adds its batches' per-sample values (`update`); `compute` gathers every rank's
+samples (torchmetrics concatenates the "cat" states across processes) and summarises them
+with the functions of `deepsight.metrics.open_loop`, so one process and many give the same
+figures over the same samples. What it reports (keys without the `val/` prefix):
+
+- `l2_<t>` (UniAD: the error at t) and `l2_stp3_<t>` (ST-P3: the mean up to t), t = 0.5-2 s;
+  `l2_avg`, `l2_cv_avg` (constant velocity) and `l2_ratio_to_cv`;
+- per manoeuvre (`turn`, `brake`: `manoeuvre_masks`): `<m>_samples`, `l2_<m>` and its ratio;
+- collision rates in both conventions when every sample carries its agents' boxes;
+- `decode_failures` and `samples`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torchmetrics import Metric
+from torchmetrics.utilities import dim_zero_cat
+
+from deepsight.metrics.open_loop import l2_at, manoeuvre_masks, rates_from_flags
+
+HORIZONS = ("0.5s", "1s", "1.5s", "2s")  # the waypoints' times (0.5 s apart)
+
+
+class OpenLoopValidation(Metric):
+    """Per-sample L2 of the plan and of constant velocity, labels, speeds, decode failures
+    and collision flags; `compute()` -> {figure name: float}."""
+
+    full_state_update = False
+
+    def __init__(self, dt: float = 0.5) -> None:
+        super().__init__()
+        self.dt = dt
+        for name in ("l2", "l2_cv", "gt", "speed", "flags"):
+            self.add_state(name, default=[], dist_reduce_fx="cat")
+        self.add_state("failures", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("unboxed", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, l2: np.ndarray, l2_cv: np.ndarray, gt: np.ndarray, speed: np.ndarray, failures: int,
+               flags: np.ndarray | None) -> None:
+        """One batch: l2, l2_cv [B, T]; gt [B, T, 2]; speed [B]; flags [B, 3, T]
+        (`open_loop.collision_flags`) or None when the batch has no agents' boxes."""
+        for name, value in (("l2", l2), ("l2_cv", l2_cv), ("gt", gt), ("speed", speed)):
+            getattr(self, name).append(torch.as_tensor(np.asarray(value, dtype=np.float64), device=self.device))
+        self.failures += failures
+        if flags is None:
+            self.unboxed += len(l2)
+        else:
+            self.flags.append(torch.as_tensor(np.asarray(flags, dtype=bool), device=self.device))
+
+    def compute(self) -> dict[str, float]:
+        l2 = dim_zero_cat(self.l2).cpu().numpy()  # [N, 4]: the error at 0.5, 1.0, 1.5, 2.0 s
+        cv = dim_zero_cat(self.l2_cv).cpu().numpy()
+        out: dict[str, float] = {}
+        for i, t in enumerate(HORIZONS):  # both nuScenes conventions (metrics.open_loop)
+            out[f"l2_{t}"] = l2_at(l2, i + 1, "uniad")
+            out[f"l2_stp3_{t}"] = l2_at(l2, i + 1, "stp3")
+        out["l2_avg"] = float(l2.mean())
+        out["l2_cv_avg"] = float(cv.mean())
+        out["l2_ratio_to_cv"] = float(l2.mean() / max(cv.mean(), 1e-6))
+        # the manoeuvres closed loop hinges on, where the all-sample average hides them
+        masks = manoeuvre_masks(dim_zero_cat(self.gt).cpu().numpy(), dim_zero_cat(self.speed).cpu().numpy())
+        for name, mask in masks.items():
+            out[f"{name}_samples"] = float(mask.sum())
+            if mask.any():
+                out[f"l2_{name}"] = float(l2[mask].mean())
+                out[f"l2_{name}_ratio_to_cv"] = float(l2[mask].mean() / max(cv[mask].mean(), 1e-6))
+        if self.flags and float(self.unboxed) == 0:  # every sample has its agents' boxes
+            out.update(rates_from_flags(dim_zero_cat(self.flags).cpu().numpy(), dt=self.dt))
+        out["decode_failures"] = float(self.failures)
+        out["samples"] = float(len(l2))
+        return out
