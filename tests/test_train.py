@@ -259,3 +259,29 @@ def test_loggers_and_callbacks_are_built_from_their_groups(tmp_path):
     assert [type(lg) for lg in loggers] == [CSVLogger] and Path(loggers[0].log_dir) == tmp_path / "csv"
     with pytest.raises(Exception, match="callbacks.nope"):
         compose_train(["callbacks.nope.monitor=x"])
+
+
+@pytest.mark.slow
+def test_two_process_ddp_validates_the_whole_set_as_one_process(tmp_path, sim_clips):
+    """trainer=ddp on CPU (gloo), launched as a user launches it (Lightning re-runs the
+    command for rank 1): with lr 0 both runs hold the same model, and the validation
+    figures, gathered across ranks by torchmetrics, equal one process's over the same
+    samples (rank 0's half alone would differ); only rank 0 writes the run's records."""
+    import os
+    import subprocess
+    import sys
+
+    common = [sys.executable, "-m", "deepsight.train", "+ablation=no_wm_no_cot", f"paths.clips={sim_clips}",
+              f"paths.cache={tmp_path / 'cache'}", f"paths.runs={tmp_path}", "logger=csv", *TINY,
+              "data.max_val_samples=8", "trainer.max_steps=1", "trainer.val_check_interval=1", "optim.lr=0"]
+    ddp = ["trainer=ddp", "trainer.accelerator=cpu", "trainer.devices=2", "trainer.precision=32-true"]
+    for name, extra in (("one", []), ("two", ddp)):
+        done = subprocess.run([*common, f"name={name}", *extra], capture_output=True, text=True, timeout=900,
+                              env={**os.environ, "WANDB_MODE": "disabled"})
+        assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
+    one, two = (json.loads((tmp_path / "train" / n / "seed0" / "results.json").read_text())["metrics"]
+                for n in ("one", "two"))
+    assert one["val/samples"] == two["val/samples"] == 8
+    for k, v in one.items():
+        if k.startswith("val/") and v == v:  # NaN: a rate with no step left to count
+            assert two[k] == pytest.approx(v, rel=1e-5, abs=1e-6), k

@@ -23,6 +23,7 @@ import torch
 from hydra.utils import instantiate
 from lightning.pytorch.callbacks import Callback, ModelCheckpoint, ProgressBar
 from lightning.pytorch.loggers import CSVLogger, Logger, WandbLogger
+from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
@@ -162,9 +163,10 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     p = prepare(cfg)  # seeds, then clips, CoT, world targets, model, vision features
     data, clips, rejected, data_fp, keys = p.data, p.clips, p.rejected, p.data_fingerprint, p.keys
     model, targets, vision, cot_index, timing = p.model, p.targets, p.vision, p.cot_index, dict(p.timing)
-    write_json_atomic(started_path, {"config": OmegaConf.to_container(cfg, resolve=True), "data_fingerprint": data_fp,
-                                     "config_hash": config_hash(cfg, data_fp),
-                                     "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+    if rank_zero_only.rank == 0:  # under DDP every rank runs this script; the records are rank 0's
+        write_json_atomic(started_path, {"config": OmegaConf.to_container(cfg, resolve=True),
+                                         "data_fingerprint": data_fp, "config_hash": config_hash(cfg, data_fp),
+                                         "started_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     processor = model.make_processor()
     pad = data.pad_history
 
@@ -250,8 +252,9 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "timing": timing,
         "wandb_dir": str(Path(wandb_logger.experiment.dir).parent) if wandb_logger else None,
     })
-    write_json_atomic(results_path, record)
-    print(summary(record, results_path))
+    if trainer.is_global_zero:
+        write_json_atomic(results_path, record)
+        print(summary(record, results_path))
     if wandb_logger is not None:
         import wandb
 

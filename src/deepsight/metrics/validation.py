@@ -24,6 +24,13 @@ from deepsight.metrics.open_loop import l2_at, manoeuvre_masks, rates_from_flags
 HORIZONS = ("0.5s", "1s", "1.5s", "2s")  # the waypoints' times (0.5 s apart)
 
 
+def _cat(state: list[torch.Tensor] | torch.Tensor) -> np.ndarray | None:
+    """A "cat" state as one array: a list of batches here, one tensor once gathered."""
+    if isinstance(state, list) and not state:
+        return None
+    return dim_zero_cat(state).cpu().numpy()
+
+
 class OpenLoopValidation(Metric):
     """Per-sample L2 of the plan and of constant velocity, labels, speeds, decode failures
     and collision flags; `compute()` -> {figure name: float}."""
@@ -48,11 +55,11 @@ class OpenLoopValidation(Metric):
         if flags is None:
             self.unboxed += len(l2)
         else:
-            self.flags.append(torch.as_tensor(np.asarray(flags, dtype=bool), device=self.device))
+            self.flags.append(torch.as_tensor(np.asarray(flags, dtype=np.uint8), device=self.device))  # gloo: no bool
 
     def compute(self) -> dict[str, float]:
-        l2 = dim_zero_cat(self.l2).cpu().numpy()  # [N, 4]: the error at 0.5, 1.0, 1.5, 2.0 s
-        cv = dim_zero_cat(self.l2_cv).cpu().numpy()
+        l2 = _cat(self.l2)  # [N, 4]: the error at 0.5, 1.0, 1.5, 2.0 s
+        cv = _cat(self.l2_cv)
         out: dict[str, float] = {}
         for i, t in enumerate(HORIZONS):  # both nuScenes conventions (metrics.open_loop)
             out[f"l2_{t}"] = l2_at(l2, i + 1, "uniad")
@@ -61,14 +68,15 @@ class OpenLoopValidation(Metric):
         out["l2_cv_avg"] = float(cv.mean())
         out["l2_ratio_to_cv"] = float(l2.mean() / max(cv.mean(), 1e-6))
         # the manoeuvres closed loop hinges on, where the all-sample average hides them
-        masks = manoeuvre_masks(dim_zero_cat(self.gt).cpu().numpy(), dim_zero_cat(self.speed).cpu().numpy())
+        masks = manoeuvre_masks(_cat(self.gt), _cat(self.speed))
         for name, mask in masks.items():
             out[f"{name}_samples"] = float(mask.sum())
             if mask.any():
                 out[f"l2_{name}"] = float(l2[mask].mean())
                 out[f"l2_{name}_ratio_to_cv"] = float(l2[mask].mean() / max(cv[mask].mean(), 1e-6))
-        if self.flags and float(self.unboxed) == 0:  # every sample has its agents' boxes
-            out.update(rates_from_flags(dim_zero_cat(self.flags).cpu().numpy(), dt=self.dt))
+        flags = _cat(self.flags)  # None: no batch had boxes
+        if flags is not None and float(self.unboxed) == 0:  # every sample has its agents' boxes
+            out.update(rates_from_flags(flags.astype(bool), dt=self.dt))
         out["decode_failures"] = float(self.failures)
         out["samples"] = float(len(l2))
         return out
