@@ -20,15 +20,14 @@ from deepsight.targets.dinov3 import DinoPretrainConfig, DinoV3EncoderConfig, Di
 from deepsight.targets.pretrain import (
     _vehicle_cells,
     accuracies,
-    colour_jitter,
     encoder_dir,
     knn_predict,
     load_renders,
-    random_crops,
     split_holdout,
     train_dino,
     train_vqvae,
 )
+from deepsight.targets.pretrain_modules import colour_jitter, random_crops
 from deepsight.targets.views import ViewConfig
 from deepsight.targets.vqvae import VQPretrainConfig, VQVAEConfig, VQVAETarget
 from tests.synthetic_clips import write_clip
@@ -198,3 +197,24 @@ def test_default_dino_features_beat_chance_on_held_out_clips(tmp_path, capsys):
     assert curve[-1] < curve[0] - 1.0
     bend = report["probe"]["tasks"]["road_bend"]
     assert bend["trained_knn"][1] > bend["chance_balanced"] + 0.15
+
+
+def test_pretraining_matches_the_golden_fingerprints(renders):
+    """The DINO and VQ-VAE pretraining steps give the figures recorded (tests/golden/
+    pretrain.json) with the plain loops they were before they became LightningModules."""
+    from tests.test_golden import match_golden
+
+    p = DinoPretrainConfig(steps=8, batch=8, lr=1e-3, warmup_steps=2, out_dim=64, head_hidden=64, bottleneck=32,
+                           local_crops=2, local_size=16, freeze_last_layer_steps=2)
+    cfg = DinoV3EncoderConfig(image_size=32, hidden_size=32, layers=2, heads=2, registers=2, pretrain=p)
+    teacher, hist = train_dino(cfg, renders.images, progress=False)
+    got = {f"loss_{h['step']}": h["loss"] for h in hist}
+    got["teacher_abs_sum"] = float(sum(q.double().abs().sum() for q in teacher.parameters()))
+    match_golden("pretrain", "dino", got)
+    vq = VQVAEConfig(image_size=32, downsamples=2, channels=16, codebook_size=32,
+                     pretrain=VQPretrainConfig(steps=12, batch=16, lr=2e-3, warmup_steps=3, restart_every=4))
+    model, hist = train_vqvae(vq, renders.images, progress=False)
+    got = {f"loss_{h['step']}": h["loss"] for h in hist}
+    got |= {"restarted": float(hist[-1]["restarted"]),
+            "abs_sum": float(sum(q.detach().double().abs().sum() for q in model.parameters()))}
+    match_golden("pretrain", "vqvae", got)

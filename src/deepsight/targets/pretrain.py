@@ -8,7 +8,9 @@ default). The result goes to `<world.cache_dir>/encoders/<kind>-<key>/`, where t
 the encoder config (architecture and training settings) and the data (every clip's
 fingerprint), and is reused by `build_target_encoder` from then on. The folder holds the
 weights (DINOv3: `save_pretrained` format, loaded like the real weights), `report.json`
-(loss curve, held-out checks) and is written whole or not at all (temp folder + rename).
+(loss curve, held-out checks) and the per-step log `csv/metrics.csv`, and is written whole
+or not at all (temp folder + rename). The training itself is a LightningModule fitted by a
+Lightning Trainer (`deepsight.targets.pretrain_modules`).
 
 Held-out checks, on clips kept out of training: DINOv3: k-NN and linear probes on the CLS
 token (vehicles in view, 0/1/2/3+; road ahead bends left/straight/right) against the
@@ -18,7 +20,6 @@ MSE / PSNR against the mean-image baseline, and codebook usage.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import logging
@@ -39,10 +40,11 @@ from transformers import DINOv3ViTModel
 
 from deepsight.conventions import EMERGENCY_CLASS, VEHICLE
 from deepsight.data.clips import Clip, find_clips
-from deepsight.targets.base import IMAGENET_MEAN, IMAGENET_STD, resize_batch, stable_hash
+from deepsight.targets.base import resize_batch, stable_hash
 from deepsight.targets.cache import NotPreparedError, clip_fingerprint
 from deepsight.targets.config import WorldTargetConfig, world_target_config
-from deepsight.targets.dinov3 import DinoHead, DinoV3EncoderConfig, DinoV3Target
+from deepsight.targets.dinov3 import DinoV3EncoderConfig, DinoV3Target
+from deepsight.targets.pretrain_modules import DinoPretraining, VQVAEPretraining, fit_pretraining
 from deepsight.targets.views import TargetViews, ViewConfig, ViewError
 from deepsight.targets.vqvae import VQVAE, VQVAEConfig, VQVAETarget, images_to_input
 
@@ -174,175 +176,12 @@ def split_holdout(renders: Renders, fraction: float) -> tuple[np.ndarray, np.nda
 
 # ----------------------------------------------------------------------------- augmentations
 
-def random_crops(x: torch.Tensor, out: int, scale: tuple[float, float], rotate_deg: float,
-                 g: torch.Generator) -> torch.Tensor:
-    """Random resized, slightly rotated crops: [B, 3, S, S] -> [B, 3, out, out] (one affine
-    grid_sample; outside pixels are black like the warp's fill)."""
-    b = x.shape[0]
-    area = torch.empty(b).uniform_(scale[0], scale[1], generator=g)
-    ratio = torch.empty(b).uniform_(math.log(3 / 4), math.log(4 / 3), generator=g).exp()
-    w, h = (area * ratio).sqrt().clamp(max=1), (area / ratio).sqrt().clamp(max=1)
-    cx = (torch.rand(b, generator=g) * 2 - 1) * (1 - w)
-    cy = (torch.rand(b, generator=g) * 2 - 1) * (1 - h)
-    a = (torch.rand(b, generator=g) * 2 - 1) * math.radians(rotate_deg)
-    theta = torch.stack([torch.stack([w * a.cos(), -h * a.sin(), cx], 1),
-                         torch.stack([w * a.sin(), h * a.cos(), cy], 1)], 1)  # [B, 2, 3]
-    grid = F.affine_grid(theta, [b, 3, out, out], align_corners=False)
-    return F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-
-
-def colour_jitter(x: torch.Tensor, g: torch.Generator, s: float = 0.3) -> torch.Tensor:
-    """Brightness, contrast, saturation and a per-channel tint (the weather looks), noise."""
-    b = x.shape[0]
-
-    def u(lo: float, hi: float, c: int = 1) -> torch.Tensor:
-        return torch.empty(b, c, 1, 1).uniform_(lo, hi, generator=g)
-
-    x = x * u(1 - s, 1 + s)
-    m = x.mean((1, 2, 3), keepdim=True)
-    x = (x - m) * u(1 - s, 1 + s) + m
-    grey = x.mean(1, keepdim=True)
-    x = (x - grey) * u(1 - s, 1 + s) + grey
-    x = x * u(0.92, 1.08, 3)
-    x = x + torch.randn(x.shape, generator=g) * 0.02 * (torch.rand(b, 1, 1, 1, generator=g) < 0.5)
-    return x.clamp(0, 1)
-
-
-def _normalise(x: torch.Tensor) -> torch.Tensor:
-    return (x - torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)) / torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
-
-
-def _cosine(step: int, steps: int, warmup: int, base: float, final: float = 0.0) -> float:
-    if step < warmup:
-        return base * (step + 1) / warmup
-    p = (step - warmup) / max(1, steps - warmup)
-    return final + (base - final) * 0.5 * (1 + math.cos(math.pi * p))
-
-
-# ----------------------------------------------------------------------------- DINO
-
-class CentredTeacher(torch.nn.Module):
-    """Teacher targets, centred then sharpened (low temperature, against collapse to uniform).
-    Centring (against collapse to one prototype): "ema" subtracts an EMA of the teacher's mean
-    output (DINO); "sinkhorn" makes the batch's assignments equipartitioned over the
-    prototypes with a few Sinkhorn-Knopp iterations (DINOv2 / DINOv3)."""
-
-    def __init__(self, out_dim: int, temp: float, momentum: float, mode: str = "sinkhorn", iters: int = 3):
-        super().__init__()
-        if mode not in ("ema", "sinkhorn"):
-            raise ValueError(f"world.encoder.pretrain.centering={mode!r}: must be ema or sinkhorn")
-        self.temp, self.momentum, self.mode, self.iters = temp, momentum, mode, iters
-        self.register_buffer("center", torch.zeros(1, out_dim))
-
-    @torch.no_grad()
-    def forward(self, logits: torch.Tensor) -> torch.Tensor:  # [M, K] -> probs [M, K]
-        if self.mode == "ema":
-            probs = F.softmax((logits - self.center) / self.temp, dim=-1)
-            self.center.mul_(self.momentum).add_(logits.mean(0, keepdim=True), alpha=1 - self.momentum)
-            return probs
-        q = torch.exp((logits - logits.max()) / self.temp).t()  # [K, M]
-        k, m = q.shape
-        q /= q.sum()
-        for _ in range(self.iters):
-            q /= q.sum(1, keepdim=True) * k  # each prototype gets 1/K of the batch
-            q /= q.sum(0, keepdim=True) * m  # each sample is one distribution
-        return (q * m).t()
-
-
-def dino_loss(student: list[torch.Tensor], teacher: list[torch.Tensor], temp: float) -> torch.Tensor:
-    """Mean CE(teacher view i, student view j) over i != j; globals come first in `student`."""
-    terms = [-(tp * F.log_softmax(s / temp, dim=-1)).sum(-1).mean()
-             for i, tp in enumerate(teacher) for j, s in enumerate(student) if i != j]
-    return torch.stack(terms).mean()
-
-
-def koleo_loss(x: torch.Tensor) -> torch.Tensor:
-    """KoLeo spreading term (DINOv2): -mean log distance to the nearest other feature [B, D]."""
-    x = F.normalize(x, dim=-1)
-    d = torch.cdist(x, x) + torch.eye(len(x)) * 1e9  # [B, B], self excluded
-    return -torch.log(d.min(1).values + 1e-8).mean()
-
-
-def _patch_mask(b: int, patches: int, g: torch.Generator, ratio: tuple[float, float]) -> torch.Tensor:
-    """Per image a random share in `ratio` of its patches masked (iBOT); bool [B, P]."""
-    r = torch.empty(b, 1).uniform_(ratio[0], ratio[1], generator=g)
-    return torch.rand(b, patches, generator=g) < r
-
-
 def train_dino(cfg: DinoV3EncoderConfig, images: np.ndarray,
-               progress: bool = True) -> tuple[DINOv3ViTModel, list[dict[str, float]]]:
-    """DINO self-distillation of the CLS token over multi-crop views, plus (DINOv2/v3 style)
-    iBOT masked-patch distillation, which trains the patch tokens that are most of each world
-    target, and a KoLeo term that spreads the CLS features. Returns the EMA teacher backbone
-    and the per-step history."""
-    p = cfg.pretrain
-    torch.manual_seed(p.seed)
-    g = torch.Generator().manual_seed(p.seed)
-    student = DINOv3ViTModel(cfg.vit_config()).train()
-    heads = torch.nn.ModuleDict({"cls": DinoHead(cfg.hidden_size, p.out_dim, p.head_hidden, p.bottleneck),
-                                 "patch": DinoHead(cfg.hidden_size, p.out_dim, p.head_hidden, p.bottleneck)})
-    # the teacher's heads stay in train mode: their BatchNorm uses the batch's statistics
-    teacher, t_heads = copy.deepcopy(student).eval(), copy.deepcopy(heads)
-    teacher.requires_grad_(False)
-    t_heads.requires_grad_(False)
-    cls_teacher = CentredTeacher(p.out_dim, p.teacher_temp, p.center_momentum, p.centering)
-    patch_teacher = CentredTeacher(p.out_dim, p.teacher_temp, p.center_momentum, p.centering)
-    params = [q for q in (*student.parameters(), *heads.parameters()) if q.requires_grad]
-    decay = [q for q in params if q.ndim >= 2 and q.shape[0] > 1]
-    no_decay = [q for q in params if not (q.ndim >= 2 and q.shape[0] > 1)]  # biases, norms, tokens
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": p.weight_decay},
-                             {"params": no_decay, "weight_decay": 0.0}], lr=p.lr)
-    data = torch.from_numpy(images).permute(0, 3, 1, 2)  # uint8 [N, 3, S, S]
-    reg, n_patch = cfg.registers, (cfg.image_size // cfg.patch_size) ** 2
-    history: list[dict[str, float]] = []
-    bar = tqdm(range(p.steps), desc="DINO pretraining", unit="step", disable=not progress)
-    for step in bar:
-        lr = _cosine(step, p.steps, p.warmup_steps, p.lr, p.lr * 0.01)
-        for group in opt.param_groups:
-            group["lr"] = lr
-        m = 1 - (1 - p.momentum) * (math.cos(math.pi * step / p.steps) + 1) / 2  # cosine -> 1
-        x = data[torch.randint(len(data), (p.batch,), generator=g)].float() / 255  # [B, 3, S, S]
-        glob = torch.cat([_normalise(colour_jitter(random_crops(x, cfg.image_size, p.global_scale,
-                                                                p.rotate_deg, g), g)) for _ in range(2)])
-        loc = torch.cat([_normalise(colour_jitter(random_crops(x, p.local_size, p.local_scale,
-                                                               p.rotate_deg, g), g)) for _ in range(p.local_crops)])
-        mask = _patch_mask(len(glob), n_patch, g, p.mask_ratio) if p.ibot_weight > 0 else None
-        s_glob = student(pixel_values=glob, bool_masked_pos=mask).last_hidden_state  # [2B, 1+R+P, D]
-        s_loc = student(pixel_values=loc).last_hidden_state[:, 0]  # [LB, D]
-        with torch.no_grad():
-            t_glob = teacher(pixel_values=glob).last_hidden_state  # [2B, 1+R+P, D]
-            t_prob = cls_teacher(t_heads["cls"](t_glob[:, 0]))  # [2B, K]
-        s_cls = heads["cls"](torch.cat([s_glob[:, 0], s_loc]))  # [(2+L)B, K]
-        loss_dino = dino_loss(list(s_cls.chunk(2 + p.local_crops)), list(t_prob.chunk(2)), p.student_temp)
-        loss_koleo = torch.stack([koleo_loss(c) for c in s_glob[:, 0].chunk(2)]).mean()
-        loss = loss_dino + p.koleo_weight * loss_koleo
-        loss_ibot = torch.zeros(())
-        if mask is not None and int(mask.sum()) >= 2:  # BatchNorm in the head needs 2+ rows
-            with torch.no_grad():
-                t_patch = patch_teacher(t_heads["patch"](t_glob[:, 1 + reg:][mask]))  # [M, K]
-            s_patch = heads["patch"](s_glob[:, 1 + reg:][mask])
-            loss_ibot = -(t_patch * F.log_softmax(s_patch / p.student_temp, -1)).sum(-1).mean()
-            loss = loss + p.ibot_weight * loss_ibot
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 3.0)
-        if step < p.freeze_last_layer_steps:  # DINO: keep prototypes fixed while the rest settles
-            for h in heads.values():
-                for q in h.last.parameters():
-                    q.grad = None
-        opt.step()
-        with torch.no_grad():
-            for ps, pt in zip((*student.parameters(), *heads.parameters()),
-                              (*teacher.parameters(), *t_heads.parameters()), strict=True):
-                pt.mul_(m).add_(ps.detach(), alpha=1 - m)
-            mean_prob = t_prob.mean(0)
-        history.append({"step": step, "loss": loss.item(), "dino": loss_dino.item(), "ibot": loss_ibot.item(),
-                        "koleo": loss_koleo.item(), "lr": lr, "momentum": m,
-                        # sharp per sample (low) yet spread over prototypes (high): not collapsed
-                        "teacher_entropy": float(-(t_prob * t_prob.clamp_min(1e-12).log()).sum(-1).mean()),
-                        "batch_entropy": float(-(mean_prob * mean_prob.clamp_min(1e-12).log()).sum())})
-        bar.set_postfix(loss=f"{history[-1]['loss']:.3f}", refresh=False)
-    return teacher, history
+               progress: bool = True, log_dir: Path | None = None) -> tuple[DINOv3ViTModel, list[dict[str, float]]]:
+    """DINO pretraining (`DinoPretraining`, fitted by a Lightning Trainer): the EMA teacher
+    backbone and the per-step history."""
+    module = fit_pretraining(DinoPretraining(cfg, images), log_dir, progress)
+    return module.teacher, module.history
 
 
 def knn_predict(train_x: torch.Tensor, train_y: np.ndarray, test_x: torch.Tensor, k: int = 20) -> np.ndarray:
@@ -418,33 +257,12 @@ def dino_probe(teacher: DinoV3Target, random_init: DinoV3Target, renders: Render
 
 # ----------------------------------------------------------------------------- VQ-VAE
 
-def train_vqvae(cfg: VQVAEConfig, images: np.ndarray, progress: bool = True) -> tuple[VQVAE, list[dict[str, float]]]:
-    """Reconstruction + commitment loss; EMA codebook; dead codes restarted every few steps."""
-    p = cfg.pretrain
-    torch.manual_seed(p.seed)
-    g = torch.Generator().manual_seed(p.seed)
-    model = VQVAE(cfg).train()
-    opt = torch.optim.Adam(model.parameters(), lr=p.lr)
-    data = images_to_input(images, cfg.image_size)  # [N, 3, S, S]
-    history: list[dict[str, float]] = []
-    bar = tqdm(range(p.steps), desc="VQ-VAE pretraining", unit="step", disable=not progress)
-    restarted = 0
-    for step in bar:
-        for group in opt.param_groups:
-            group["lr"] = _cosine(step, p.steps, p.warmup_steps, p.lr, p.lr * 0.05)
-        x = data[torch.randint(len(data), (p.batch,), generator=g)]
-        out = model(x)
-        opt.zero_grad(set_to_none=True)
-        out["loss"].backward()
-        opt.step()
-        if p.restart_every and (step + 1) % p.restart_every == 0 and step < 0.9 * p.steps:
-            z = out["z"].detach()
-            restarted += model.codebook.restart_dead(z.permute(0, 2, 3, 1).reshape(-1, z.shape[1]))
-        used = int(out["codes"].unique().numel())
-        history.append({"step": step, "loss": out["loss"].item(), "rec": out["rec_loss"].item(),
-                        "commit": out["commit_loss"].item(), "codes_in_batch": used, "restarted": restarted})
-        bar.set_postfix(rec=f"{history[-1]['rec']:.4f}", codes=used, refresh=False)
-    return model.eval(), history
+def train_vqvae(cfg: VQVAEConfig, images: np.ndarray, progress: bool = True,
+                log_dir: Path | None = None) -> tuple[VQVAE, list[dict[str, float]]]:
+    """VQ-VAE pretraining (`VQVAEPretraining`, fitted by a Lightning Trainer): the model in
+    eval mode and the per-step history."""
+    module = fit_pretraining(VQVAEPretraining(cfg, images), log_dir, progress)
+    return module.model.eval(), module.history
 
 
 def vq_eval(target: VQVAETarget, images: np.ndarray, train_images: np.ndarray) -> dict[str, Any]:
@@ -493,7 +311,8 @@ def ensure_encoder(spec: WorldTargetConfig, force: bool = False, progress: bool 
 
 
 def pretrain(spec: WorldTargetConfig, clips: list[Clip], out: Path, progress: bool = True) -> dict[str, Any]:
-    """Train, evaluate, and write the encoder folder atomically. Returns the report."""
+    """Train, evaluate, and write the encoder folder atomically (weights, report.json and
+    the Trainer's per-step log, csv/metrics.csv). Returns the report."""
     enc, p = spec.encoder, spec.encoder.pretrain
     t0 = time.perf_counter()
     dino = isinstance(enc, DinoV3EncoderConfig)
@@ -504,21 +323,21 @@ def pretrain(spec: WorldTargetConfig, clips: list[Clip], out: Path, progress: bo
     report: dict[str, Any] = {"kind": enc.kind, "config": asdict(enc), "clips": len(clips),
                               "images": len(renders.images), "train_images": int(train_mask.sum()),
                               "split": how, "camera": spec.view.camera}
-    if dino:
-        teacher, history = train_dino(enc, renders.images[train_mask], progress)
-        trained = DinoV3Target(teacher, enc.image_size, enc.batch_size)
-        report["probe"] = dino_probe(trained, DinoV3Target.from_config(enc), renders, p.holdout)
-    else:
-        model, history = train_vqvae(enc, renders.images[train_mask], progress)
-        trained = VQVAETarget(model, enc.batch_size)
-        report["eval"] = vq_eval(trained, renders.images[test_mask], renders.images[train_mask])
-    report["seconds"] = time.perf_counter() - t0
-    report["history"] = history
-    report["loss_curve"] = loss_curve(history)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
+        if dino:
+            teacher, history = train_dino(enc, renders.images[train_mask], progress, log_dir=tmp)
+            trained = DinoV3Target(teacher, enc.image_size, enc.batch_size)
+            report["probe"] = dino_probe(trained, DinoV3Target.from_config(enc), renders, p.holdout)
+        else:
+            model, history = train_vqvae(enc, renders.images[train_mask], progress, log_dir=tmp)
+            trained = VQVAETarget(model, enc.batch_size)
+            report["eval"] = vq_eval(trained, renders.images[test_mask], renders.images[train_mask])
+        report["seconds"] = time.perf_counter() - t0
+        report["history"] = history
+        report["loss_curve"] = loss_curve(history)
         if isinstance(trained, DinoV3Target):
             trained.model.save_pretrained(tmp)  # the same format as real DINOv3 weights
         else:
