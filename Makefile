@@ -77,10 +77,14 @@ plan-%: setup
 sweeps: $(addprefix sweep-,$(filter-out latency,$(TABLES))) sweep-latency
 
 # Every table of reports/ (runs/<size>/reports for smoke) from the records that exist
-# (fast: nothing is trained or driven); a cell without records says why.
+# (fast: nothing is trained or driven); a cell without records says why. The records
+# themselves are kept in reports/records (deepsight.reports.keep: every results.json a
+# table reads, copied from runs/), which is committed: a fresh clone without runs/ rebuilds
+# the same tables from them.
 reports: setup
-	$(BIN)/python -m deepsight.reports --sweeps sweeps --runs runs$(SIZE_DIR) --size $(SIZE) \
-		--out $(if $(SIZE_DIR),runs$(SIZE_DIR)/reports,reports)
+	$(if $(SIZE_DIR),,$(BIN)/python -m deepsight.reports.keep --runs runs --store reports/records)
+	$(BIN)/python -m deepsight.reports --sweeps sweeps --runs $(if $(SIZE_DIR),runs$(SIZE_DIR),reports/records) \
+		--size $(SIZE) --out $(if $(SIZE_DIR),runs$(SIZE_DIR)/reports,reports)
 
 clean:
 	rm -rf runs outputs multirun wandb lightning_logs

@@ -343,3 +343,25 @@ def test_every_repository_sweep_is_a_table_the_reports_read():
     specs = load_specs(ROOT / "sweeps")
     assert [s.name for s in specs] == [f.stem for f in files]
     assert all(s.rows and s.columns for s in specs)
+
+
+def test_kept_records_are_copied_once_and_an_unreadable_one_is_named(tmp_path):
+    from deepsight.reports.keep import keep_records
+    from deepsight.reports.keep import main as keep_main
+
+    runs, store = tmp_path / "runs", tmp_path / "store"
+    good = runs / "train" / "full" / "seed0" / "results.json"
+    good.parent.mkdir(parents=True)
+    good.write_text(json.dumps({"status": "finished", "metrics": {"val/l2_avg": 0.5}}))
+    bad = runs / "reference" / "expert" / "results.json"
+    bad.parent.mkdir(parents=True)
+    bad.write_text("{not json")
+    (runs / "train" / "full" / "seed0" / "checkpoints").mkdir()  # not a record: never copied
+    kept = keep_records(runs, store)
+    assert kept.copied == ["train/full/seed0/results.json"] and kept.unchanged == 0
+    assert len(kept.unreadable) == 1 and str(bad) in kept.unreadable[0]
+    assert (store / "train" / "full" / "seed0" / "results.json").read_text() == good.read_text()
+    assert sorted(p.name for p in store.rglob("*") if p.is_file()) == ["results.json"]
+    assert keep_main(["--runs", str(runs), "--store", str(store)]) == 1  # the unreadable one: a failing status
+    good.write_text(json.dumps({"status": "finished", "metrics": {"val/l2_avg": 0.4}}))  # a newer record
+    assert keep_records(runs, store).copied == ["train/full/seed0/results.json"]

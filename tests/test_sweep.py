@@ -243,6 +243,19 @@ def test_every_table_at_smoke_size_end_to_end(tmp_path):
     for table in tables:
         for ext in ("md", "tex", "png"):
             assert (out / f"{table}.{ext}").stat().st_size > 0, (table, ext)
+    # the records kept (reports/records on the real tree) rebuild the same tables without runs/
+    from deepsight.reports.keep import keep_records
+
+    kept = keep_records(runs, tmp_path / "records")
+    assert len(kept.copied) == 14 + 2 + 1 and not kept.unreadable, kept  # 14 run names, 2 references, 1 bench
+    assert keep_records(runs, tmp_path / "records").unchanged == len(kept.copied)  # nothing new: nothing written
+    again = tmp_path / "reports_from_records"
+    assert reports_main(["--sweeps", str(ROOT / "sweeps"), "--runs", str(tmp_path / "records"), "--out", str(again),
+                         "--size", "smoke", "--override", f"paths.root={tmp_path}"]) == 0
+    for table in tables:
+        def measured(md: Path) -> list[str]:
+            return [x for x in md.read_text().split("## Paper")[0].splitlines() if x.startswith("| ")]
+        assert measured(again / f"{table}.md") == measured(out / f"{table}.md"), table
     md = (out / "main_results.md").read_text()
     expert = json.loads((runs / "reference" / "expert" / "results.json").read_text())["closed_loop"]["eval"]
     row = next(x for x in md.splitlines() if x.startswith("| expert |"))
