@@ -65,7 +65,6 @@ class DeepSightAgent:
         inp = self.loaded.inputs
         self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
         self.jpeg_quality = inp.get("jpeg_quality")
-        self.theta_offset = float(inp.get("theta_offset", 0.0))
         self.every = round(hz / replan_hz)
         self.hz, self.replan_hz, self.constrained = hz, replan_hz, constrained
         self.dt = self.model.cfg.actions.dt
@@ -76,8 +75,10 @@ class DeepSightAgent:
     def _reset_state(self) -> None:
         self.frames = LiveFrames(self.cameras, self.history_camera, self.jpeg_quality)
         self.vision.reset()
-        # pad_history: a route starts at rest, so the history before frame 0 is frame 0
-        self.builder = SampleBuilder([self.frames], self.cameras, self.history_camera, theta_offset=self.theta_offset,
+        # pad_history: a route starts at rest, so the history before frame 0 is frame 0. Live
+        # frames store the yaw itself (ego_fields), whatever heading convention the run's
+        # training clips had (data.theta_offset turned theirs into yaw): no offset here.
+        self.builder = SampleBuilder([self.frames], self.cameras, self.history_camera, theta_offset=0.0,
                                      vision=self.vision, pad_history=True, with_targets=False)
         self.held = HeldPlan(self.dt)
         self.log: list[dict[str, Any]] = []
