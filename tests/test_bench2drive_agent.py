@@ -16,10 +16,10 @@ carla = pytest.importorskip("carla", reason="the CARLA client: pip install -e '.
 from deepsight.agents.bench2drive_agent import (  # noqa: E402
     RIG,
     DeepSightLeaderboardAgent,
-    compass_to_yaw,
     get_entry_point,
     gps_to_world,
 )
+from deepsight.geometry import compass_to_yaw, wrap_angle  # noqa: E402
 from deepsight.metrics.comfort import load_metric_info  # noqa: E402
 from tests.test_drive import trained  # noqa: E402, F401  (the tiny trained run fixture)
 
@@ -46,6 +46,13 @@ def test_gnss_and_compass_turn_into_carla_world_pose(ref):
     assert compass_to_yaw(0.0) == pytest.approx(-math.pi / 2)
     assert compass_to_yaw(math.pi / 2) == pytest.approx(0.0, abs=1e-12)
     assert compass_to_yaw(math.pi) == pytest.approx(math.pi / 2)
+    # Bench2Drive clips store that compass as theta: the data group turns it into yaw the same way
+    import deepsight.schemas  # noqa: F401  (registers the training schemas)
+    from deepsight.config import compose
+
+    offset = compose("train", ["data=bench2drive", "data.clips=/x"]).data.theta_offset
+    for theta in np.linspace(-math.pi, math.pi, 13):
+        assert wrap_angle(theta + offset) == pytest.approx(compass_to_yaw(theta), abs=1e-12)
 
 
 def frame_data(x: float, y: float, yaw: float, speed: float, rng: np.random.Generator, compass: float | None = None):

@@ -31,6 +31,18 @@ def wrap_angle(a: float) -> float:
     return float((a + math.pi) % (2 * math.pi) - math.pi)
 
 
+# CARLA's compass (IMU sensor, and Bench2Drive's annotation `theta`): 0 = north = CARLA -y,
+# clockwise, so east (+x) is pi/2. The one place that convention is turned into yaw (+x = 0,
+# toward +y positive): the leaderboard agent calls this, and conf/data/bench2drive.yaml's
+# `theta_offset` is its offset (tests check the two agree).
+COMPASS_TO_YAW = -math.pi / 2
+
+
+def compass_to_yaw(compass: float) -> float:
+    """CARLA yaw (radians, wrapped to [-pi, pi)) of a compass heading."""
+    return wrap_angle(compass + COMPASS_TO_YAW)
+
+
 def box_corners(x: float, y: float, yaw: float, length: float, width: float) -> np.ndarray:
     """Corners [4, 2] of a length x width box centred at (x, y) heading `yaw`: front-left,
     front-right, rear-right, rear-left (left/right as the ego frame's -y/+y)."""

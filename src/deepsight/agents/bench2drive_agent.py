@@ -49,6 +49,7 @@ import yaml
 
 from deepsight.atomic import write_json_atomic
 from deepsight.drive.agent import DeepSightAgent
+from deepsight.geometry import compass_to_yaw
 from deepsight.sim.controller import FollowerConfig, TrajectoryFollower
 from deepsight.sim.scenarios.roads import RouteFrame
 from deepsight.sim.state import EGO, Actor, EgoDynamics, Observation, RoutePoints, Snapshot
@@ -98,12 +99,6 @@ def gps_to_world(lat: float, lon: float, lat_ref: float = 0.0, lon_ref: float = 
     mx = scale * math.radians(lon) * EARTH_RADIUS
     my = scale * EARTH_RADIUS * math.log(math.tan(math.radians(90.0 + lat) / 2))
     return mx - mx0, -(my - my0)
-
-
-def compass_to_yaw(compass: float) -> float:
-    """CARLA yaw (radians, +x = 0, toward +y positive) of an IMU compass heading (0 = north
-    = CARLA -y, clockwise), wrapped to (-pi, pi]."""
-    return math.atan2(math.sin(compass - math.pi / 2), math.cos(compass - math.pi / 2))
 
 
 @dataclass
