@@ -164,6 +164,11 @@ def test_the_demo_sweep_trains_at_demo_size_in_its_own_folders():
     job = compose_sweep(ROOT / "sweeps" / "demo" / "demo.yaml", ["row=full"])
     spec = table_spec(job)
     assert spec.size == "demo" and job.paths.runs.endswith("runs/demo")
+    from deepsight.reports.spec import load_spec
+
+    assert load_spec(ROOT / "sweeps" / "demo" / "demo.yaml").size == "demo"  # the report composes its rows so too
+    assert load_spec(ROOT / "sweeps" / "world_model.yaml", "smoke").size == "smoke"
+    assert load_spec(ROOT / "sweeps" / "world_model.yaml").size == "small"
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         train = compose("train", overrides=[*spec.run_overrides(spec.row("full"), 0), *path_overrides(job)])
         default = compose("train", overrides=["+ablation=full"])

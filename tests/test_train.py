@@ -77,6 +77,8 @@ def test_train_writes_checkpoint_and_results(tmp_path, sim_clips, ablation):
     rec = run(tmp_path, sim_clips, ablation)
     out = tmp_path / ablation
     assert (out / "checkpoints" / "last.ckpt").is_file()
+    hparams = out / "csv" / "hparams.yaml"  # the checkpoint holds the tokenizer record, not the loggers
+    assert not hparams.is_file() or hparams.stat().st_size < 10_000
     saved = json.loads((out / "results.json").read_text())
     assert saved["name"] == ablation and saved["global_step"] == 4 and saved["status"] == "finished"
     assert saved["git"]["commit"] and saved["config"]["world"]["mode"] == EXPECTED[ablation][0]

@@ -37,9 +37,12 @@ class DeepSightLitModule(L.LightningModule):
                  model: torch.nn.Module | None = None):
         super().__init__()
         optim = optim if isinstance(optim, OptimConfig) else OptimConfig(**optim)
+        # into the checkpoint, not the loggers: the tokenizer record is megabytes (the loggers
+        # get the run's resolved config instead, deepsight.train.build_loggers)
         self.save_hyperparameters({"model_config": model_config, "tokenizer": tokenizer,
                                    "optim": {**asdict(optim), "betas": list(optim.betas)},
-                                   "total_steps": int(total_steps), "inputs": inputs or {}, "decode_val": decode_val})
+                                   "total_steps": int(total_steps), "inputs": inputs or {}, "decode_val": decode_val},
+                                  logger=False)
         if model is None:
             from deepsight.model.run import build_model
 

@@ -205,7 +205,8 @@ def _unique(keys: list[str], what: str, path: Path) -> None:
 
 def load_spec(path: str | Path, size: str | None = None) -> TableSpec:
     """The checked `table:` node of one sweep file (its `hydra:` and `defaults:` are not ours);
-    its rows train at the file's own `size`, else at `size` (the sweep's size=, default small)."""
+    its rows train at the size its defaults list picks, else at `size` (the sweep's size=,
+    default small)."""
     path = Path(path)
     try:
         cfg = OmegaConf.load(path)
@@ -213,9 +214,22 @@ def load_spec(path: str | Path, size: str | None = None) -> TableSpec:
                 for k in ("table", "train_overrides", "size") if k in cfg}  # bench_args: the sweep job's
     except Exception as e:  # YAML syntax, a broken interpolation: a spec error of this file
         raise ReportSpecError(f"{path}: cannot read table: {e}") from e
-    if size is not None and "size" not in node:
+    own = _defaults_size(cfg)
+    if own is not None:
+        node["size"] = own
+    elif size is not None and "size" not in node:
         node["size"] = size
     return parse_spec(node, path)
+
+
+def _defaults_size(cfg: Any) -> str | None:
+    """The size a sweep file picks in its defaults list (`- override size: demo`), if any."""
+    for entry in cfg.get("defaults") or []:
+        if OmegaConf.is_dict(entry):
+            for key, value in entry.items():
+                if str(key).replace("override", "").strip(" /") == "size":
+                    return str(value)
+    return None
 
 
 def parse_spec(sweep: Any, path: Path) -> TableSpec:
