@@ -12,6 +12,7 @@ table:
   caption: Sensitivity analysis of the hyperparameter lambda_world (Dev10).
   seeds: [0, 1, 2]
   describe: [{key: lam, label: lambda_world}]
+  figure: {kind: curve, x: lam, column: DS}  # DS against lambda_world
   columns:
     - {key: RC, label: RC, source: closed_loop.dev10.route_completion, digits: 2, higher_better: true}
     - {key: IS, label: IS, source: closed_loop.dev10.infraction_score, digits: 2, higher_better: true}

@@ -13,6 +13,7 @@ table:
   caption: Multi-ability results (success rate per ability, %) on the evaluation routes.
   seeds: [0, 1, 2]
   describe: [{key: method, label: Method}]
+  figure: {kind: grouped}  # every ability per row
   columns:
     - {key: Merging, label: Merging, source: closed_loop.eval.abilities.Merging, digits: 2, higher_better: true}
     - {key: Overtaking, label: Overtaking, source: closed_loop.eval.abilities.Overtaking, digits: 2, higher_better: true}

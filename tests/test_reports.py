@@ -365,3 +365,47 @@ def test_kept_records_are_copied_once_and_an_unreadable_one_is_named(tmp_path):
     assert keep_main(["--runs", str(runs), "--store", str(store)]) == 1  # the unreadable one: a failing status
     good.write_text(json.dumps({"status": "finished", "metrics": {"val/l2_avg": 0.4}}))  # a newer record
     assert keep_records(runs, store).copied == ["train/full/seed0/results.json"]
+
+
+def test_figure_kinds_plot_what_the_spec_names(full, tmp_path):
+    """table.figure: `curve` plots a column against a numeric describe key, `grouped` every
+    column per row; a bad kind or a non-numeric x is a spec error naming the key."""
+    import copy
+
+    from matplotlib.figure import Figure as MplFigure
+
+    from deepsight.reports.render import _curve, _grouped, render_png
+
+    sweeps, runs = full
+    spec = copy.deepcopy(SPEC)
+    spec["table"]["describe"] = [{"key": "lam", "label": "lambda_world"}]
+    for row, lam in zip(spec["table"]["rows"], ("2.0", "0.5", "1.0"), strict=True):
+        row.pop("type")
+        row["lam"] = lam
+    spec["table"]["figure"] = {"kind": "curve", "x": "lam", "column": "DS"}
+    result = collect_table(load_spec(write_spec(sweeps, spec)), runs)
+    ax = MplFigure().subplots()
+    _curve(ax, result)
+    line = ax.lines[0]  # the measured curve: x sorted, means of each row
+    assert list(line.get_xdata()) == [0.5, 1.0, 2.0]
+    assert list(line.get_ydata()) == pytest.approx([np.mean(B_DS), 88.0, np.mean(A_DS)])
+    render_png(result, tmp_path / "curve.png")
+    assert (tmp_path / "curve.png").stat().st_size > 0
+
+    spec["table"]["figure"] = {"kind": "grouped"}
+    result = collect_table(load_spec(write_spec(sweeps, spec)), runs)
+    ax = MplFigure().subplots()
+    _grouped(ax, result)
+    heights = [p.get_height() for p in ax.patches]
+    assert heights == pytest.approx([np.mean(A_DS), np.mean(A_L2), np.mean(B_DS), np.mean(B_L2), 88.0])
+    assert "1 cells missing" in ax.get_legend().get_title().get_text()  # the expert has no L2
+
+    for bad, match in (({"kind": "pie"}, "figure.kind 'pie'"), ({"kind": "curve", "x": "nope"}, "figure.x 'nope'"),
+                       ({"kind": "bars", "column": "XX"}, "figure.column 'XX'")):
+        spec["table"]["figure"] = bad
+        with pytest.raises(ReportSpecError, match=match):
+            load_spec(write_spec(sweeps, spec))
+    spec["table"]["figure"] = {"kind": "curve", "x": "lam"}
+    spec["table"]["rows"][0]["lam"] = "big"
+    with pytest.raises(ReportSpecError, match="row a: lam = 'big' is not a number"):
+        load_spec(write_spec(sweeps, spec))

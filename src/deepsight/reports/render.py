@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -176,17 +177,17 @@ def _clip(text: str, n: int) -> str:
 
 
 def plot_column(spec: TableSpec) -> Column:
-    """The column the figure shows: the first that is higher-better, else the first."""
+    """The column a bars or curve figure shows: the spec's `figure.column`, else the first
+    that is higher-better, else the first."""
+    if spec.figure.column is not None:
+        return spec.column(spec.figure.column)
     return next((c for c in spec.columns if c.higher_better), spec.columns[0])
 
 
-def render_png(result: TableResult, path: str | Path) -> None:
+def _bars(ax: Any, result: TableResult) -> None:
     """Horizontal bars of one column per row (error bars = sd), the paper's value as a
     marker, and the reason in place of a missing bar."""
     spec, column = result.spec, plot_column(result.spec)
-    fig = Figure(figsize=(6, 3), dpi=100)  # no pyplot: no global backend or figure state
-    FigureCanvasAgg(fig)
-    ax = fig.subplots()
     labels = [_clip(" ".join([r.id, *r.describe.values()]), 26) for r in spec.rows]
     ys = list(range(len(spec.rows)))[::-1]  # first row on top
     for y, row in zip(ys, spec.rows, strict=True):
@@ -204,9 +205,65 @@ def render_png(result: TableResult, path: str | Path) -> None:
     ax.set_ylim(-0.6, len(spec.rows) - 0.4)
     ax.set_yticks(ys, labels, fontsize=7)
     ax.set_xlabel(f"{column.label} {_arrow(column)} (mean ± sd; grey: reference)", fontsize=8)
+
+
+def _grouped(ax: Any, result: TableResult) -> None:
+    """Every column per row, side by side (error bars = sd); a missing cell is an empty
+    slot with its reason counted in the legend's title."""
+    spec = result.spec
+    n, k = len(spec.rows), len(spec.columns)
+    width = 0.8 / max(n, 1)
+    missing = 0
+    for i, row in enumerate(spec.rows):
+        xs, means, sds = [], [], []
+        for j, column in enumerate(spec.columns):
+            cell = result.cell(row.id, column.key)
+            if cell.filled:
+                xs.append(j + (i - (n - 1) / 2) * width)
+                means.append(cell.mean)
+                sds.append(cell.sd or 0.0)
+            else:
+                missing += 1
+        ax.bar(xs, means, width, yerr=sds or None, capsize=2, label=_clip(f"{row.id} {' '.join(row.describe.values())}",
+                                                                          28))
+    ax.set_xticks(range(k), [_clip(c.label, 14) for c in spec.columns], fontsize=7)
+    ax.set_ylabel("mean ± sd", fontsize=8)
+    ax.legend(fontsize=6, title=f"{missing} cells missing (see the .md)" if missing else None, title_fontsize=6)
+
+
+def _curve(ax: Any, result: TableResult) -> None:
+    """One column against a numeric describe key (mean ± sd), the paper's values beside."""
+    spec, column, key = result.spec, plot_column(result.spec), result.spec.figure.x
+    pts = sorted((float(r.describe[key]), r) for r in spec.rows)
+    filled = [(x, result.cell(r.id, column.key)) for x, r in pts if result.cell(r.id, column.key).filled]
+    if filled:
+        ax.errorbar([x for x, _ in filled], [c.mean for _, c in filled], yerr=[c.sd or 0.0 for _, c in filled],
+                    marker="o", capsize=3, label="measured")
+    paper = [(x, r.paper[column.key]) for x, r in pts if column.key in r.paper]
+    if paper:
+        ax.plot([x for x, _ in paper], [v for _, v in paper], "kD--", markersize=4, label="paper")
+    for x, r in pts:
+        cell = result.cell(r.id, column.key)
+        if not cell.filled:
+            ax.annotate(f"{r.id}: missing", (x, 0.02), xycoords=("data", "axes fraction"), fontsize=6,
+                        color="tab:red", rotation=90)
+    label = next((d.label for d in spec.describe if d.key == key), key)
+    ax.set_xlabel(label, fontsize=8)
+    ax.set_ylabel(f"{column.label} {_arrow(column)}", fontsize=8)
+    if ax.get_legend_handles_labels()[1]:
+        ax.legend(fontsize=7)
+
+
+def render_png(result: TableResult, path: str | Path) -> None:
+    """The table's figure (`table.figure.kind`: bars, grouped or curve), written atomically."""
+    spec = result.spec
+    fig = Figure(figsize=(6, 3), dpi=100)  # no pyplot: no global backend or figure state
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    {"bars": _bars, "grouped": _grouped, "curve": _curve}[spec.figure.kind](ax, result)
     ax.set_title(f"{spec.name}", fontsize=9)
     ax.tick_params(axis="x", labelsize=7)
-    if ax.get_legend_handles_labels()[1]:
+    if spec.figure.kind == "bars" and ax.get_legend_handles_labels()[1]:
         ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     path = Path(path)

@@ -81,6 +81,20 @@ class Claim:
 
 
 @dataclass(frozen=True)
+class FigureSpec:
+    """What the table's PNG shows: `bars` (one column per row, the default), `grouped`
+    (every column per row: e.g. the abilities), or `curve` (one column against a numeric
+    `describe` key: e.g. DS against lambda_world)."""
+
+    kind: str = "bars"
+    column: str | None = None  # bars / curve: the column (default: the first higher-better one)
+    x: str | None = None  # curve: the describe key read as a number
+
+
+FIGURES = ("bars", "grouped", "curve")
+
+
+@dataclass(frozen=True)
 class TableSpec:
     name: str
     path: Path
@@ -95,6 +109,7 @@ class TableSpec:
     train_overrides: tuple[str, ...] = ()  # the sweep file's, added to every row's training
     size: str = "small"  # every row's training size (conf/size/), handed on as size=<size>
     bench_args: tuple[str, ...] = ()  # the sweep file's arguments of its benchmark (bench rows)
+    figure: FigureSpec = FigureSpec()
 
     def run_overrides(self, row: Row, seed: int) -> list[str]:
         """What `python -m deepsight.train` composes a trained row's run from: the sweep
@@ -247,8 +262,8 @@ def parse_spec(sweep: Any, path: Path) -> TableSpec:
         raise ReportSpecError(f"{path}: train_overrides must be a list of key=value strings, got {overrides!r}")
     if not isinstance(bench_args, list) or not all(isinstance(o, str) for o in bench_args):
         raise ReportSpecError(f"{path}: bench_args must be a list of strings, got {bench_args!r}")
-    _known(node, {"name", "paper_label", "caption", "seeds", "describe", "columns", "rows", "claims", "notes"},
-           "table", path)
+    _known(node, {"name", "paper_label", "caption", "seeds", "describe", "columns", "rows", "claims", "notes",
+                  "figure"}, "table", path)
     name = str(_need(node, "name", "table", path))
     if name != path.stem:
         raise ReportSpecError(f"{path}: table.name {name!r} must equal the file stem {path.stem!r}")
@@ -273,7 +288,33 @@ def parse_spec(sweep: Any, path: Path) -> TableSpec:
     return TableSpec(name=name, path=path, paper_label=str(_need(node, "paper_label", "table", path)),
                      caption=str(_need(node, "caption", "table", path)), seeds=tuple(seeds), describe=describe,
                      columns=columns, rows=rows, claims=claims, notes=str(node.get("notes") or "").strip(),
-                     train_overrides=tuple(overrides), bench_args=tuple(bench_args), size=size)
+                     train_overrides=tuple(overrides), bench_args=tuple(bench_args), size=size,
+                     figure=_figure(node.get("figure"), path, keys, describe, rows))
+
+
+def _figure(node: Any, path: Path, columns: set[str], describe: tuple[Describe, ...],
+            rows: tuple[Row, ...]) -> FigureSpec:
+    if node is None:
+        return FigureSpec()
+    if not isinstance(node, dict):
+        raise ReportSpecError(f"{path}: table.figure must be a mapping, got {node!r}")
+    _known(node, {"kind", "column", "x"}, "table.figure", path)
+    fig = FigureSpec(kind=str(node.get("kind", "bars")), column=node.get("column"), x=node.get("x"))
+    if fig.kind not in FIGURES:
+        raise ReportSpecError(f"{path}: table.figure.kind {fig.kind!r} is not one of {', '.join(FIGURES)}")
+    if fig.column is not None and fig.column not in columns:
+        raise ReportSpecError(f"{path}: table.figure.column {fig.column!r} is not a column ({sorted(columns)})")
+    if fig.kind == "curve":
+        if fig.x not in {d.key for d in describe}:
+            raise ReportSpecError(f"{path}: table.figure.x {fig.x!r} must be a describe key "
+                                  f"({[d.key for d in describe]})")
+        for r in rows:
+            try:
+                float(r.describe[fig.x])
+            except (KeyError, ValueError) as e:
+                raise ReportSpecError(f"{path}: row {r.id}: {fig.x} = {r.describe.get(fig.x)!r} is not a number "
+                                      f"(table.figure.x)") from e
+    return fig
 
 
 def load_specs(sweeps_dir: str | Path, size: str | None = None) -> list[TableSpec]:
