@@ -409,3 +409,21 @@ def test_figure_kinds_plot_what_the_spec_names(full, tmp_path):
     spec["table"]["rows"][0]["lam"] = "big"
     with pytest.raises(ReportSpecError, match="row a: lam = 'big' is not a number"):
         load_spec(write_spec(sweeps, spec))
+
+
+def test_training_curves_of_the_counted_records_are_drawn(full, tmp_path):
+    """A record with `curves` (deepsight.train.training_curves) gives <table>_curves.png;
+    a table whose records have none gets no curves figure."""
+    sweeps, runs = full
+    out = tmp_path / "out"
+    assert [p.name for p in write_report(collect_table(load_specs(sweeps)[0], runs), out)] == \
+        ["mini.md", "mini.tex", "mini.png"]
+    for seed in (0, 1):
+        path = runs / "train" / "run_a" / f"seed{seed}" / "results.json"
+        record = json.loads(path.read_text())
+        record["curves"] = {"train/loss": [[0, 3.0], [10, 2.0 - seed]], "val/l2_avg": [[10, 0.5]]}
+        path.write_text(json.dumps(record))
+    result = collect_table(load_specs(sweeps)[0], runs)
+    assert sorted(result.curves) == ["a"] and sorted(result.curves["a"]) == [0, 1]
+    written = write_report(result, out)
+    assert written[-1] == out / "mini_curves.png" and written[-1].stat().st_size > 0

@@ -80,6 +80,10 @@ def test_train_writes_checkpoint_and_results(tmp_path, sim_clips, ablation):
     hparams = out / "csv" / "hparams.yaml"  # the checkpoint holds the tokenizer record, not the loggers
     assert not hparams.is_file() or hparams.stat().st_size < 10_000
     saved = json.loads((out / "results.json").read_text())
+    curves = saved["curves"]  # from the CSV log: the kept record draws its training curves
+    assert [st for st, _ in curves["train/loss"]] == [0, 1, 2, 3]
+    assert [st for st, _ in curves["val/l2_avg"]] == [1, 3, 4] and curves["val/l2_avg"][-1][1] == pytest.approx(
+        saved["metrics"]["val/l2_avg"])
     assert saved["name"] == ablation and saved["global_step"] == 4 and saved["status"] == "finished"
     assert saved["git"]["commit"] and saved["config"]["world"]["mode"] == EXPECTED[ablation][0]
     m = rec["metrics"]

@@ -92,6 +92,30 @@ def keep_earlier_csv(csv_dir: Path) -> Path | None:
     log.info("kept the earlier attempt's metrics as %s", kept)
     return kept
 
+CURVE_KEYS = ("train/loss", "val/loss", "val/l2_avg", "val/l2_ratio_to_cv")
+CURVE_POINTS = 100  # per key: enough to draw, small enough to keep in results.json
+
+
+def training_curves(metrics_csv: Path) -> dict[str, list[list[float]]]:
+    """{key: [[step, value], ...]} of CURVE_KEYS from a CSV logger's metrics.csv, thinned to
+    at most CURVE_POINTS (the last kept), so the kept run record can draw its curves."""
+    import pandas as pd
+
+    if not metrics_csv.is_file():
+        return {}
+    frame = pd.read_csv(metrics_csv)
+    out: dict[str, list[list[float]]] = {}
+    for key in CURVE_KEYS:
+        if key not in frame or "step" not in frame:
+            continue
+        pts = frame[["step", key]].dropna().to_numpy(dtype=float)
+        if len(pts) > CURVE_POINTS:
+            idx = np.unique(np.r_[np.linspace(0, len(pts) - 1, CURVE_POINTS).round().astype(int), len(pts) - 1])
+            pts = pts[idx]
+        out[key] = [[int(st), float(v)] for st, v in pts]
+    return out
+
+
 def _makes(make: Any, cls: type) -> bool:
     """Whether an instantiated partial builds a `cls` (a target may also be a function)."""
     return isinstance(make.func, type) and issubclass(make.func, cls)
@@ -251,6 +275,9 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
                  "vision_cache": p.stats.get("vision_cache")},
         "timing": timing,
         "wandb_dir": str(Path(wandb_logger.experiment.dir).parent) if wandb_logger else None,
+        # loss and validation curves from the CSV log, for the reports' training-curve figures
+        "curves": next((training_curves(Path(lg.log_dir) / "metrics.csv") for lg in loggers
+                        if isinstance(lg, CSVLogger)), {}),
     })
     if trainer.is_global_zero:
         write_json_atomic(results_path, record)

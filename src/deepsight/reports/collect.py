@@ -111,6 +111,8 @@ class TableResult:
     misses: list[Miss] = field(default_factory=list)
     unreadable: list[Unreadable] = field(default_factory=list)
     frame: pd.DataFrame = field(default_factory=pd.DataFrame)  # tidy: table,row,seed,column,value
+    # row id -> {seed: the record's training curves} (train.training_curves), of the records counted
+    curves: dict[str, dict[int, dict[str, list[list[float]]]]] = field(default_factory=dict)
 
     @property
     def n_records(self) -> int:
@@ -214,6 +216,9 @@ def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None =
             else:
                 usable.append((seed, path, record))
         result.records[row.id] = len(usable)
+        found = {seed: rec["curves"] for seed, _, rec in usable if seed is not None and rec.get("curves")}
+        if found:
+            result.curves[row.id] = found
         for column in spec.columns:
             for seed, path, record in usable:
                 value, reason, detail = _value(record, column, path, row)

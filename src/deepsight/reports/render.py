@@ -271,11 +271,43 @@ def render_png(result: TableResult, path: str | Path) -> None:
         fig.savefig(tmp, format="png", metadata={"Software": None})
 
 
+CURVE_PANELS = (("train/loss", "training loss"), ("val/l2_avg", "val L2 (m)"))
+
+
+def render_curves(result: TableResult, path: str | Path) -> bool:
+    """Training curves per trained row (one line per seed, one colour per row) from the
+    records' `curves`; False (nothing written) when no counted record has any."""
+    if not result.curves:
+        return False
+    fig = Figure(figsize=(8, 3), dpi=100)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(CURVE_PANELS))
+    colours = {row: f"C{i % 10}" for i, row in enumerate(result.curves)}
+    for ax, (key, label) in zip(axes, CURVE_PANELS, strict=True):
+        for row, seeds in result.curves.items():
+            for k, (_seed, curves) in enumerate(sorted(seeds.items())):
+                pts = curves.get(key) or []
+                if pts:
+                    ax.plot([p[0] for p in pts], [p[1] for p in pts], color=colours[row], linewidth=1,
+                            label=f"{row} ({len(seeds)} seeds)" if k == 0 else None)
+        ax.set_xlabel("step", fontsize=8)
+        ax.set_ylabel(label, fontsize=8)
+        ax.tick_params(labelsize=7)
+    axes[0].legend(fontsize=6)
+    fig.suptitle(f"{result.spec.name}: training curves (one line per seed)", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, format="png", metadata={"Software": None})
+    return True
+
+
 def write_report(result: TableResult, out: str | Path) -> list[Path]:
-    """<out>/<name>.md, .tex and .png, each written atomically."""
+    """<out>/<name>.md, .tex and .png, and <name>_curves.png when the records hold
+    training curves, each written atomically."""
     out = Path(out)
     md, tex, png = (out / f"{result.spec.name}{ext}" for ext in (".md", ".tex", ".png"))
     write_text_atomic(md, render_markdown(result))
     write_text_atomic(tex, render_latex(result))
     render_png(result, png)
-    return [md, tex, png]
+    curves = out / f"{result.spec.name}_curves.png"
+    return [md, tex, png, *([curves] if render_curves(result, curves) else [])]
