@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -202,7 +203,8 @@ def test_gaps_are_explained_and_a_corrupt_record_is_not_fatal(tmp_path, capsys):
 
     assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "--any-config"]) == 0
     printed = capsys.readouterr().out.strip().splitlines()
-    assert printed == [f"{out / 'mini'}.{{md,tex,png}}: 2 cells filled, 4 missing, 1 unreadable records"]
+    assert printed == [f"{out / 'mini'}.{{md,tex,png}}: 2 cells filled, 4 missing, 1 unreadable records",
+                       str(out / "README.md")]  # its file list, updated
     md = (out / "mini.md").read_text()
     a = table_line(md, "a")
     assert "**40.00** (n=1 of 3; 1 unreadable, 1 incomplete)" in a  # the 7-route evaluation does not count
@@ -249,14 +251,14 @@ def test_reports_are_deterministic(full, tmp_path):
     for ext in (".md", ".tex"):
         assert (one / f"mini{ext}").read_bytes() == (two / f"mini{ext}").read_bytes()
     assert (two / "mini.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert sorted(p.name for p in two.iterdir()) == ["mini.md", "mini.png", "mini.tex"]  # no temp files left
+    assert sorted(p.name for p in two.iterdir()) == ["README.md", "mini.md", "mini.png", "mini.tex"]  # no temp files
 
 
 def test_cli_runs_as_a_module_and_rejects_an_unknown_table(full, tmp_path, capsys):
     sweeps, runs = full
     out = tmp_path / "out"
     assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "--any-config"]) == 0
-    line = f"{out / 'mini'}.{{md,tex,png}}: 5 cells filled, 1 missing, 0 unreadable records\n"
+    line = f"{out / 'mini'}.{{md,tex,png}}: 5 cells filled, 1 missing, 0 unreadable records\n{out / 'README.md'}\n"
     assert capsys.readouterr().out == line
     # without --any-config each row is composed from conf/: run_a is no ablation there
     assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out)]) == 2
@@ -427,3 +429,23 @@ def test_training_curves_of_the_counted_records_are_drawn(full, tmp_path):
     assert sorted(result.curves) == ["a"] and sorted(result.curves["a"]) == [0, 1]
     written = write_report(result, out)
     assert written[-1] == out / "mini_curves.png" and written[-1].stat().st_size > 0
+
+
+def test_the_readme_lists_every_file_with_its_command_commit_and_date(full, tmp_path):
+    sweeps, runs = full
+    out = tmp_path / "reports"
+    out.mkdir()
+    (out / "README.md").write_text("# reports/\n\nOur prose.\n")
+    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "--any-config"]) == 0
+    text = (out / "README.md").read_text()
+    assert text.startswith("# reports/\n\nOur prose.\n")  # the authors' text is kept
+    lines = {ln.split("`")[1]: ln for ln in text.splitlines() if ln.startswith("| `")}
+    assert sorted(lines) == ["mini.md", "mini.png", "mini.tex"]
+    assert f"--runs {runs}" in lines["mini.md"] and " | mini | " in lines["mini.md"]
+    assert re.search(r"\| [0-9a-f]{12}( \(dirty\))? \| \d{4}-\d\d-\d\d \|$", lines["mini.tex"]), lines["mini.tex"]
+    write_spec(sweeps, name="other", spec={**SPEC, "table": {**SPEC["table"], "name": "other"}})
+    assert main(["--sweeps", str(sweeps), "--runs", str(runs), "--out", str(out), "--any-config", "other"]) == 0
+    text = (out / "README.md").read_text()
+    names = [ln.split("`")[1] for ln in text.splitlines() if ln.startswith("| `")]
+    assert names == ["mini.md", "mini.png", "mini.tex", "other.md", "other.png", "other.tex"]  # mini's kept
+    assert text.count("<!-- files") == 1

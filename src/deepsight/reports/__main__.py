@@ -66,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     from deepsight.data.clips import folder_fingerprint
 
     fingerprint = cache(folder_fingerprint)  # one scan per clips folder, not per table
+    written: dict[str, list] = {}
     for spec in specs:
         if args.tables and spec.name not in args.tables:
             continue
@@ -74,11 +75,22 @@ def main(argv: list[str] | None = None) -> int:
         except ReportSpecError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        md = write_report(result, args.out)[0]
+        files = write_report(result, args.out)
+        written[spec.name] = files
+        md = files[0]
         print(f"{md.with_suffix('')}.{{md,tex,png}}: {result.filled} cells filled, {result.missing} missing, "
               f"{len(result.unreadable)} unreadable records")
     if not specs:
         print(f"no table specs in {args.sweeps}", file=sys.stderr)
+    if written:
+        import time
+
+        from deepsight.runinfo import git_state
+
+        from .index import update_index
+
+        command = "python -m deepsight.reports " + " ".join(argv if argv is not None else sys.argv[1:])
+        print(update_index(args.out, written, command.strip(), git_state(), time.strftime("%Y-%m-%d")))
     return 0
 
 
