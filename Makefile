@@ -85,6 +85,9 @@ reports: setup
 	$(if $(SIZE_DIR),,$(BIN)/python -m deepsight.reports.keep --runs runs --store reports/records)
 	$(BIN)/python -m deepsight.reports --sweeps sweeps --runs $(if $(SIZE_DIR),runs$(SIZE_DIR),reports/records) \
 		--size $(SIZE) --out $(if $(SIZE_DIR),runs$(SIZE_DIR)/reports,reports)
+	# the world-prediction figure needs the run's checkpoint and caches: made where they are
+	if [ -f runs$(SIZE_DIR)/train/full/seed0/results.json ]; then $(BIN)/python -m deepsight.reports.world_figure \
+		runs$(SIZE_DIR)/train/full/seed0 --out $(if $(SIZE_DIR),runs$(SIZE_DIR)/reports,reports)/world_prediction.png; fi
 
 clean:
 	rm -rf runs outputs multirun wandb lightning_logs
