@@ -42,6 +42,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+import deepsight.sim.world  # noqa: F401  (registers the sim group's schema, which conf/collect.yaml composes)
 from deepsight.config import CONF_DIR, compose
 from deepsight.sim.clip_writer import ClipInfo, ClipWriter, clip_name, is_complete
 from deepsight.sim.sensors import SensorConfig, SensorSuite
