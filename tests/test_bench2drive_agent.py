@@ -98,3 +98,15 @@ def test_the_agent_drives_a_fake_sensor_frame(trained, tmp_path, monkeypatch):  
     assert len((tmp_path / "predictions.jsonl").read_text().splitlines()) == 1  # 3 frames: one replan at 2 Hz
     summary = json.loads((tmp_path / "agent.json").read_text())
     assert summary["replans"] == 1 and summary["nan_compass"] == 1
+
+
+def test_an_agent_config_that_is_no_mapping_is_named(tmp_path):
+    from deepsight.agents.bench2drive_agent import AgentConf
+
+    bad = tmp_path / "agent.yaml"
+    bad.write_text("- runs/train/full/seed0\n")
+    with pytest.raises(ValueError, match=f"{bad}: an agent config must be a mapping"):
+        AgentConf.load(bad)
+    bad.write_text("run: x\nreplan: 5\n")
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['replan'\]"):
+        AgentConf.load(bad)

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 from deepsight.evaluate import identity_hash
@@ -152,6 +153,22 @@ def test_the_plan_reads_the_grid_as_the_multirun_does(tmp_path):
         plan = plan_sweep(cfg, ["seed=0"])  # nothing there yet: every row trains, small's costs
     assert (plan.jobs, plan.trainings, plan.drives, plan.trained, plan.driven) == (4, 4, {"dev10": 4}, 0, 0)
     assert plan.seconds == 4 * 1320 + 4 * 120 and "expected 1 h 36 min" in plan.line(), plan.line()
+    broken = tmp_path / "runs" / "train" / "vae_one" / "seed0" / "results.json"
+    broken.parent.mkdir(parents=True)
+    broken.write_text("{not json")
+    from deepsight.sweep import SweepError
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"), \
+            pytest.raises(SweepError, match=f"{broken}: unreadable run record"):
+        plan_sweep(cfg, ["seed=0"])  # as the job would: the file named, nothing counted past it
+    broken.unlink()
+    bench = tmp_path / "runs" / "bench" / "latency" / "results.json"
+    bench.parent.mkdir(parents=True)
+    bench.write_text("[1, 2]")
+    lat = compose_sweep(ROOT / "sweeps" / "latency.yaml", ["row=x", f"paths.root={tmp_path}"])
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        plan = plan_sweep(lat, [])
+    assert plan.bench == 1 and f"counted as to do: {bench} (not a JSON object)" in plan.line(), plan.line()
 
 
 def test_the_demo_sweep_trains_at_demo_size_in_its_own_folders():

@@ -291,3 +291,14 @@ def test_two_process_ddp_validates_the_whole_set_as_one_process(tmp_path, sim_cl
     for k, v in one.items():
         if k.startswith("val/") and v == v:  # NaN: a rate with no step left to count
             assert two[k] == pytest.approx(v, rel=1e-5, abs=1e-6), k
+
+
+def test_a_broken_metrics_log_costs_the_run_only_its_curves(tmp_path):
+    from deepsight.train import training_curves
+
+    csv = tmp_path / "metrics.csv"
+    csv.write_text("step,train/loss\n0,1.5\n1,1.2\n")
+    assert training_curves(csv) == {"train/loss": [[0, 1.5], [1, 1.2]]}
+    csv.write_bytes(b"step,train/loss\n0,\"unterminated\n")
+    assert str(csv) in training_curves(csv)["error"]  # named in the record, not raised after the fit
+    assert training_curves(tmp_path / "none.csv") == {}

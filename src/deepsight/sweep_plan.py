@@ -47,6 +47,7 @@ class SweepPlan:
     bench: int = 0  # 1: the benchmark is still to measure
     seconds: float | None = None
     unmeasured: list[str] = field(default_factory=list)  # the stages with no measured cost
+    unreadable: list[str] = field(default_factory=list)  # records that could not be read (counted as to do)
 
     def line(self) -> str:
         left = [f"{self.trainings} trainings"] + [f"{n} {r} drives" for r, n in sorted(self.drives.items())]
@@ -57,7 +58,8 @@ class SweepPlan:
             when = f"expected time unknown ({', '.join(self.unmeasured)} not measured at size={self.size})"
         else:
             when = f"expected {_hms(self.seconds)} run one job at a time on the 2-core laptop"
-        return f"sweep {self.table} (size={self.size}): {self.jobs} jobs; to do: {', '.join(left)}; {done}; {when}"
+        bad = f"; unreadable records, counted as to do: {', '.join(self.unreadable)}" if self.unreadable else ""
+        return f"sweep {self.table} (size={self.size}): {self.jobs} jobs; to do: {', '.join(left)}; {done}; {when}{bad}"
 
 
 def _hms(s: float) -> str:
@@ -84,11 +86,18 @@ def grid(config: DictConfig, task: list[str] | None = None) -> list[tuple[str, i
     return [(r, int(s)) for r in rows for s in seeds]
 
 
-def _record(path: Path) -> dict[str, Any]:
+def _record(path: Path, plan: SweepPlan) -> dict[str, Any]:
+    """The record at `path` ({} when there is none); an unreadable one counts as not done
+    and is named in the plan (the job itself then refuses it with the reason)."""
     try:
-        return json.loads(path.read_text()) if path.is_file() else {}
-    except (OSError, ValueError):
-        return {}  # the job itself names an unreadable record
+        body = json.loads(path.read_text()) if path.is_file() else {}
+    except (OSError, ValueError) as e:
+        plan.unreadable.append(f"{path} ({type(e).__name__})")
+        return {}
+    if not isinstance(body, dict):
+        plan.unreadable.append(f"{path} (not a JSON object)")
+        return {}
+    return body
 
 
 def _complete(record: dict[str, Any], routes: str) -> bool:
@@ -112,10 +121,10 @@ def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
         if row is None:
             continue  # the job names it
         if row.bench is not None:
-            rec = _record(bench_record(runs, spec))
+            rec = _record(bench_record(runs, spec), plan)
             plan.bench = int(rec.get("argv") != list(spec.bench_args))
         elif row.reference is not None:
-            rec = _record(runs / "reference" / row.reference / "results.json")
+            rec = _record(runs / "reference" / row.reference / "results.json", plan)
             for r in routes:
                 if (row.reference, r) in drive_keys:
                     continue
@@ -132,7 +141,7 @@ def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
             to_train.add((want, seed))
             own = runs / "train" / row.run / f"seed{seed}"
             twin = None if (own / "results.json").is_file() else shared_run(runs, seed, want, row.run)
-            rec = _record((twin or own) / "results.json")
+            rec = _record((twin or own) / "results.json", plan)
             if rec.get("status") == "finished":
                 plan.trained += 1
             else:

@@ -103,7 +103,11 @@ def training_curves(metrics_csv: Path) -> dict[str, list[list[float]]]:
 
     if not metrics_csv.is_file():
         return {}
-    frame = pd.read_csv(metrics_csv)
+    try:
+        frame = pd.read_csv(metrics_csv)
+    except (OSError, ValueError) as e:  # a broken log must not cost the finished run its record
+        log.warning("%s: unreadable (%s): the run's record keeps no training curves", metrics_csv, e)
+        return {"error": f"{metrics_csv}: {type(e).__name__}: {e}"}
     out: dict[str, list[list[float]]] = {}
     for key in CURVE_KEYS:
         if key not in frame or "step" not in frame:

@@ -125,6 +125,8 @@ class AgentConf:
             raise ValueError(f"agent config {p}: give a run folder, a .ckpt or a .yaml with keys "
                              f"{sorted(cls.__dataclass_fields__)}")
         d = yaml.safe_load(p.read_text()) or {}
+        if not isinstance(d, dict):
+            raise ValueError(f"{p}: an agent config must be a mapping of keys {sorted(cls.__dataclass_fields__)}")
         unknown = sorted(set(d) - set(cls.__dataclass_fields__))
         if unknown:
             raise ValueError(f"{p}: unknown key(s) {unknown}; known: {sorted(cls.__dataclass_fields__)}")
@@ -206,7 +208,7 @@ class DeepSightLeaderboardAgent(AutonomousAgent):
     def observation(self, input_data: dict[str, tuple[int, Any]], ego: Actor, dynamics: EgoDynamics) -> Observation:
         """The leaderboard's sensor data as the embedded world's Observation (module docstring)."""
         images = {}
-        for name in RIG:
+        for name in self.agent.frames.sensors:  # only the cameras the run reads (1600 x 900 each)
             if name in input_data:
                 bgra = np.asarray(input_data[name][1])
                 images[name] = np.ascontiguousarray(bgra[:, :, 2::-1])  # BGRA -> RGB

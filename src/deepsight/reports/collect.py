@@ -216,7 +216,8 @@ def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None =
             else:
                 usable.append((seed, path, record))
         result.records[row.id] = len(usable)
-        found = {seed: rec["curves"] for seed, _, rec in usable if seed is not None and rec.get("curves")}
+        found = {seed: rec["curves"] for seed, _, rec in usable
+                 if seed is not None and rec.get("curves") and "error" not in rec["curves"]}
         if found:
             result.curves[row.id] = found
         for column in spec.columns:
