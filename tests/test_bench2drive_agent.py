@@ -46,13 +46,17 @@ def test_gnss_and_compass_turn_into_carla_world_pose(ref):
     assert compass_to_yaw(0.0) == pytest.approx(-math.pi / 2)
     assert compass_to_yaw(math.pi / 2) == pytest.approx(0.0, abs=1e-12)
     assert compass_to_yaw(math.pi) == pytest.approx(math.pi / 2)
-    # Bench2Drive clips store that compass as theta: the data group turns it into yaw the same way
+    # Bench2Drive clips store that compass as theta: their reader (data=bench2drive sets
+    # data.format=bench2drive, no theta_offset) turns it into yaw the same way
     import deepsight.schemas  # noqa: F401  (registers the training schemas)
     from deepsight.config import compose
+    from deepsight.data.bench2drive import to_workbench
 
-    offset = compose("train", ["data=bench2drive", "data.clips=/x"]).data.theta_offset
+    data = compose("train", ["data=bench2drive", "data.clips=/x"]).data
+    assert data.format == "bench2drive" and data.theta_offset == 0.0
     for theta in np.linspace(-math.pi, math.pi, 13):
-        assert wrap_angle(theta + offset) == pytest.approx(compass_to_yaw(theta), abs=1e-12)
+        a = to_workbench({"x": 0.0, "y": 0.0, "theta": theta, "bounding_boxes": [{"class": "ego_vehicle"}]}, theta, {})
+        assert wrap_angle(a["theta"]) == pytest.approx(compass_to_yaw(theta), abs=1e-12)
 
 
 def frame_data(x: float, y: float, yaw: float, speed: float, rng: np.random.Generator, compass: float | None = None):

@@ -33,8 +33,8 @@ def wrap_angle(a: float) -> float:
 
 # CARLA's compass (IMU sensor, and Bench2Drive's annotation `theta`): 0 = north = CARLA -y,
 # clockwise, so east (+x) is pi/2. The one place that convention is turned into yaw (+x = 0,
-# toward +y positive): the leaderboard agent calls this, and conf/data/bench2drive.yaml's
-# `theta_offset` is its offset (tests check the two agree).
+# toward +y positive): the leaderboard agent and the Bench2Drive clip reader
+# (deepsight.data.bench2drive, which derives it) call this.
 COMPASS_TO_YAW = -math.pi / 2
 
 

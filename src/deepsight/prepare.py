@@ -27,7 +27,7 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.cache import NotPreparedError
-from deepsight.data.clips import Clip, clips_fingerprint, find_clips
+from deepsight.data.clips import Clip, ClipError, clips_fingerprint, find_clips, select_listed
 from deepsight.data.config import DataConfig
 from deepsight.data.datamodule import select_keys
 from deepsight.model.config import DeepSightConfig, WorldSpec
@@ -56,13 +56,21 @@ class Prepared:
     timing: dict[str, float] = field(default_factory=dict)
 
 
-def load_clips(data: DataConfig, require: bool = False) -> tuple[list[Clip], list[tuple[str, str]]]:
-    """The clips of `data.clips`; when the folder holds none and `data.collect_if_missing`
-    (and not `require`), each collection of `data.collect` is run first (a folder someone
-    filled is used as it is). Broken clips are returned with their reasons."""
+def load_clips(data: DataConfig, require: bool = False, cache: Path | None = None,
+               stats: dict[str, Any] | None = None) -> tuple[list[Clip], list[tuple[str, str]]]:
+    """The clips of `data.clips` (those `data.split_file` lists), read as `data.format`;
+    when the folder holds none and `data.collect_if_missing` (and not `require`), each
+    collection of `data.collect` is run first (a folder someone filled is used as it is).
+    Broken clips are returned with their reasons. Bench2Drive clips are audited (every
+    frame read once, cached under `cache`); what the audit and the split file found goes
+    into `stats` (`bench2drive`, `split`), and bad frames are an error unless
+    `data.skip_bad_frames`."""
     root = Path(data.clips)
     cams = tuple(data.cameras)
-    empty = not root.is_dir() or not find_clips(root).clips
+    if data.format == "bench2drive":  # the audit checks the JPEGs of every camera a sample reads
+        cams = tuple(dict.fromkeys([*cams, data.history_camera]))
+    stats = {} if stats is None else stats
+    empty = not root.is_dir() or not find_clips(root, fmt=data.format).clips
     if empty and require:
         raise NotPreparedError(f"clips: {root} holds none")
     if empty and data.collect_if_missing:
@@ -72,13 +80,36 @@ def load_clips(data: DataConfig, require: bool = False) -> tuple[list[Clip], lis
             overrides = [*entry, f"out={root}"]
             log.info("no clips in %s: collecting them with the expert (%s)", root, " ".join(overrides))
             log.info("collected: %s", collect(overrides))
-    scan = find_clips(root, cams)
-    rejected = [(str(p), r) for p, r in scan.rejected]
+    scan = find_clips(root, cams, data.format)
+    if data.split_file:
+        scan, split = select_listed(scan, data.split_file)
+        if split.missing and not data.skip_missing_clips:
+            raise ClipError(f"data.split_file={data.split_file}: {len(split.missing)} of its {split.listed} clips are "
+                            f"not in {root}: {', '.join(split.missing)} (set data.skip_missing_clips=true to use "
+                            "the others)")
+        if split.missing:
+            log.warning("data.split_file=%s: %d listed clips are not in %s, skipped: %s", data.split_file,
+                        len(split.missing), root, ", ".join(split.missing))
+        log.info("data.split_file=%s: %d of %d listed clips found (%d folders not listed)", data.split_file,
+                 split.listed - len(split.missing), split.listed, split.unlisted)
+        stats["split"] = {"split_file": split.split_file, "listed": split.listed, "missing": split.missing,
+                          "unlisted": split.unlisted}
+    clips, broken = scan.clips, list(scan.rejected)
+    if data.format == "bench2drive":
+        from deepsight.data.bench2drive import audit_clips, bad_frames_error
+
+        clips, failed, report = audit_clips(clips, cache)
+        broken += failed
+        if report.bad_frames and not data.skip_bad_frames:
+            raise bad_frames_error(report.bad_frames, root)
+        log.info("%s", report.format())
+        stats["bench2drive"] = report
+    rejected = [(str(p), r) for p, r in broken]
     for p, r in rejected:
         log.warning("clip not used: %s (%s)", p, r)
-    if not scan.clips:
+    if not clips:
         raise FileNotFoundError(f"{root}: no usable clips ({len(rejected)} rejected)")
-    return scan.clips, rejected
+    return clips, rejected
 
 
 def model_config(cfg: DictConfig, world: WorldSpec) -> DeepSightConfig:
@@ -124,19 +155,34 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
     stats: dict[str, Any] = {}
     t = t0 = time.perf_counter()
     data = DataConfig.from_cfg(cfg.data)
-    clips, rejected = load_clips(data, require)
+    clips, rejected = load_clips(data, require, Path(cfg.paths.cache) / "bench2drive", stats)
     pad = data.pad_history
+    # Bench2Drive clips: samples that need a bad frame are left out before anything reads
+    # them (load_clips has already refused bad frames unless data.skip_bad_frames)
+    usable = None
+    if data.format == "bench2drive":
+        from deepsight.data.bench2drive import usable_frames
+
+        usable = usable_frames(pad)
     extra: list = []
     for category, on in (("brake", data.dense_brakes), ("pull_away", data.dense_pull_aways),
                          ("swerve", data.dense_swerves)):
         if on:
             from deepsight.data.label_stats import dense_keys
 
-            found = dense_keys(clips, data.stride, category, data.labels, pad, cache=Path(cfg.paths.cache) / "dense_keys")
+            found = dense_keys(clips, data.stride, category, data.labels, pad, cache=Path(cfg.paths.cache) / "dense_keys",
+                               keep=usable)
             log.info("data.dense_%ss: %d %s frames between the every-%d samples added", category, len(found),
                      category, data.stride)
             extra += found
-    frames = [(clips[k.clip], k.frame) for k in select_keys(clips, data.stride, pad_history=pad, extra=extra)[0]]
+    usable_keys, skipped = select_keys(clips, data.stride, usable, pad, extra)
+    frames = [(clips[k.clip], k.frame) for k in usable_keys]
+    if "bench2drive" in stats:
+        stats["bench2drive"].samples_skipped = skipped
+        if skipped:
+            log.warning("data.skip_bad_frames: %d samples skipped, they need one of the %d bad frames", skipped,
+                        len(stats["bench2drive"].bad_frames))
+        stats["bench2drive"] = stats["bench2drive"].to_dict()
     timing["clips_s"] = time.perf_counter() - t0
 
     # adaptive CoT targets (annotated once, cached); rejected frames are dropped and counted
@@ -148,7 +194,11 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
         cot_index = build_cot_index(cfg.cot, clips, frames, progress=progress, require=require)
         stats["cot"] = cot_index.report.to_dict()
         log.info("%s", cot_index.report.format())
-    keys, dropped = select_keys(clips, data.stride, cot_index.usable if cot_index else None, pad, extra)
+    keep = usable
+    if cot_index is not None:
+        keep = cot_index.usable if usable is None else (lambda c, f: usable(c, f) and cot_index.usable(c, f))
+    keys, dropped = select_keys(clips, data.stride, keep, pad, extra)
+    dropped -= skipped  # those are counted as skipped, not as dropped by CoT filtering
     timing["cot_s"] = time.perf_counter() - t
 
     # world targets: a frozen encoder's features (or codes) of the future frames, cached
@@ -157,7 +207,8 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
     if cfg.world.mode != "none":
         from deepsight.targets import build_world_targets
 
-        targets = build_world_targets(cfg.world, theta_offset=data.theta_offset, progress=progress, require=require)
+        targets = build_world_targets(cfg.world, theta_offset=data.theta_offset, progress=progress, require=require,
+                                      clip_format=data.format)
         stats["world_targets"] = str(targets.prepare([(clips[k.clip], k.frame) for k in keys], progress, require))
     world = WorldSpec.from_encoder(targets.encoder if targets else None, int(cfg.world.get("frames", 1)))
     timing["targets_s"] = time.perf_counter() - t

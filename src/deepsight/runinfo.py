@@ -74,6 +74,11 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     # 2026-12-18: the model group's schema (ModelConfig) adds the prompt, fixed until then
     "model.prompt": ("Drive: predict the future world, reason if needed, then plan 4 waypoints.", "backbone"),
     "loss.traj_first": (1.0, "traj_sigma"),  # 2026-12-17: every trajectory token weighed alike before
+    # 2026-12-18: downloaded Bench2Drive sets read in their own format; every clip of the folder, no skipping
+    "data.format": ("embedded", "stride"),
+    "data.split_file": (None, "stride"),
+    "data.skip_missing_clips": (False, "stride"),
+    "data.skip_bad_frames": (False, "stride"),
 }
 
 

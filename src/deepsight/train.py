@@ -43,8 +43,10 @@ CONF = str(Path(__file__).resolve().parents[2] / "conf")
 
 
 def existing_clips_fingerprint(cfg: DictConfig) -> str | None:
-    """The fingerprint of the clips `cfg.data.clips` holds now (None: no clips yet)."""
-    return folder_fingerprint(Path(cfg.data.clips))
+    """The fingerprint of the clips `cfg.data.clips` holds now (None: no clips yet), read
+    as `data.format` and chosen by `data.split_file`, as `prepare` reads them."""
+    return folder_fingerprint(Path(cfg.data.clips), OmegaConf.select(cfg, "data.format", default="embedded"),
+                              OmegaConf.select(cfg, "data.split_file", default=None))
 
 
 def sample_inputs(data: DataConfig, clips: list[Clip], model: DeepSightModel, targets: Any) -> dict[str, Any]:
@@ -274,6 +276,9 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
         "tokens_per_sample": processor.token_budget(builder(dm.train_keys[0])),
         "data": {"clips": len(clips), "rejected_clips": rejected, "train_samples": len(dm.train_keys),
                  "val_samples": len(dm.val_keys), "dropped_by_cot": p.dropped, "cot": p.stats.get("cot"),
+                 # a downloaded Bench2Drive set: the audit's counts (NaN compasses filled, parked
+                 # cars held, bad frames and the samples skipped for them) and the split file's
+                 **{k: p.stats[k] for k in ("bench2drive", "split") if k in p.stats},
                  "sample_weights": balance or None,
                  "world_targets": p.stats.get("world_targets"),
                  "vision_cache": p.stats.get("vision_cache")},
@@ -299,6 +304,13 @@ def summary(record: dict[str, Any], path: Path) -> str:
     m, d = record["metrics"], record["data"]
     lines = [f"{record['name']} (seed {record['seed']}): {record['global_step']} steps, "
              f"{d['train_samples']} train / {d['val_samples']} val samples from {d['clips']} clips"]
+    if d.get("bench2drive"):
+        b = d["bench2drive"]
+        lines.append(f"  bench2drive: compass NaN on {b['nan_compass']} of {b['frames']} frames (previous heading "
+                     f"used), {len(b['bad_frames'])} bad frames, {b['samples_skipped']} samples skipped")
+    if d.get("split") and d["split"]["missing"]:
+        lines.append(f"  split file: {len(d['split']['missing'])} listed clips missing: "
+                     f"{', '.join(d['split']['missing'])}")
     if "val/l2_avg" in m:
         horizons = "  ".join(f"{t} {m[f'val/l2_{t}']:.2f}" for t in ("0.5s", "1s", "1.5s", "2s"))
         lines.append(f"  val L2 (m): {horizons}  avg {m['val/l2_avg']:.3f} vs constant velocity "

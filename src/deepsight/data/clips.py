@@ -1,8 +1,11 @@
 """Read clips in the Bench2Drive layout (embedded world or a downloaded Bench2Drive set).
 
 One reader for both: the embedded world writes Bench2Drive's own layout
-(docs/data_format.md). A folder that is not a complete clip is never silently ignored:
-`find_clips` returns it among `rejected` with the reason, and callers report the count.
+(docs/data_format.md). `fmt` says whose annotations they are: "embedded" clips are in the
+workbench's conventions already; "bench2drive" clips (a downloaded set) are converted
+once, by deepsight.data.bench2drive. A folder that is not a complete clip is never
+silently ignored: `find_clips` returns it among `rejected` with the reason, and callers
+report the count.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 from deepsight.cache import clip_fingerprint, stable_hash
 
 CAMERAS = ("front", "front_left", "front_right", "back", "back_left", "back_right")
+FORMATS = ("embedded", "bench2drive")  # data.format: whose conventions the annotations are in
 
 
 class ClipError(ValueError):
@@ -80,10 +84,17 @@ class ClipScan:
     rejected: list[tuple[Path, str]]  # (folder, reason): reported, never silently dropped
 
 
-def open_clip(path: Path, cameras: tuple[str, ...] = ()) -> Clip:
+def open_clip(path: Path, cameras: tuple[str, ...] = (), fmt: str = "embedded") -> Clip:
     """Open one clip, checking that annotations are numbered without gaps and that each
-    requested camera folder has one image per frame."""
+    requested camera folder has one image per frame. With fmt="bench2drive" a
+    `Bench2DriveClip` (converted annotations; a missing frame is a bad frame of its audit)."""
     path = Path(path)
+    if fmt == "bench2drive":
+        from deepsight.data.bench2drive import open_bench2drive_clip  # it imports this module
+
+        return open_bench2drive_clip(path, tuple(cameras))
+    if fmt != "embedded":
+        raise ValueError(f"data.format={fmt!r}: must be one of {FORMATS}")
     anno = path / "anno"
     if not anno.is_dir():
         raise ClipError(f"{path}: no anno/ folder (not a Bench2Drive clip)")
@@ -99,18 +110,23 @@ def open_clip(path: Path, cameras: tuple[str, ...] = ()) -> Clip:
         n = len(list(d.glob("*.png" if cam == "bev_semantic" else "*.jpg"))) if d.is_dir() else 0
         if n != len(names):
             raise ClipError(f"{d}: {n} images for {len(names)} annotation frames")
-    meta: dict[str, Any] = {}
-    if (path / "meta.json").is_file():
-        try:
-            meta = json.loads((path / "meta.json").read_text())
-        except ValueError as e:
-            raise ClipError(f"{path / 'meta.json'}: malformed JSON ({e})") from e
-    return Clip(path, len(names), meta)
+    return Clip(path, len(names), read_meta(path))
 
 
-def find_clips(root: Path, cameras: tuple[str, ...] = ()) -> ClipScan:
-    """Every clip folder directly under `root`. Folders being written (names starting
-    with '.' or ending in '.tmp') and broken clips are returned in `rejected`."""
+def read_meta(path: Path) -> dict[str, Any]:
+    """A clip's optional meta.json (the embedded world's extras; {} when absent)."""
+    if not (path / "meta.json").is_file():
+        return {}
+    try:
+        return json.loads((path / "meta.json").read_text())
+    except ValueError as e:
+        raise ClipError(f"{path / 'meta.json'}: malformed JSON ({e})") from e
+
+
+def find_clips(root: Path, cameras: tuple[str, ...] = (), fmt: str = "embedded") -> ClipScan:
+    """Every clip folder directly under `root` (opened as `fmt`, see `open_clip`). Folders
+    being written (names starting with '.' or ending in '.tmp') and broken clips are
+    returned in `rejected`."""
     root = Path(root)
     if not root.is_dir():
         raise ClipError(f"{root}: no such clips folder")
@@ -120,17 +136,70 @@ def find_clips(root: Path, cameras: tuple[str, ...] = ()) -> ClipScan:
             rejected.append((d, "incomplete (being written or interrupted)"))
             continue
         try:
-            clips.append(open_clip(d, cameras))
+            clips.append(open_clip(d, cameras, fmt))
         except ClipError as e:
             rejected.append((d, str(e)))
     return ClipScan(clips, rejected)
 
 
-def folder_fingerprint(root: Path) -> str | None:
-    """The fingerprint of the clips `root` holds now (None: no folder or no clip yet)."""
+def read_clip_list(path: str | Path) -> list[str]:
+    """The clip names of a split file (`data.split_file`): one name a line (blank lines and
+    '#' comments skipped), or a JSON list of names, or a JSON object of such lists
+    (Bench2Drive's bench2drive_base_train_val_split.json: all its lists, since the
+    workbench makes its own validation split). A name may carry folders ("v1/<clip>"):
+    its last part is the clip folder's name."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ClipError(f"data.split_file={path}: cannot read it ({e.strerror or e})") from e
+    if path.suffix == ".json":
+        try:
+            data = json.loads(text)
+        except ValueError as e:
+            raise ClipError(f"data.split_file={path}: malformed JSON ({e})") from e
+        lists = list(data.values()) if isinstance(data, dict) else [data]
+        if not all(isinstance(v, list) and all(isinstance(n, str) for n in v) for v in lists):
+            raise ClipError(f"data.split_file={path}: expected a list of clip names or an object of such lists")
+        names = [n for v in lists for n in v]
+    else:
+        names = [line.split("#", 1)[0].strip() for line in text.splitlines()]
+    names = list(dict.fromkeys(Path(n).name for n in names if n.strip()))  # in order, once each
+    if not names:
+        raise ClipError(f"data.split_file={path}: lists no clip")
+    return names
+
+
+@dataclass
+class SplitSelection:
+    """What a split file chose from a clips folder (the run record's `data.split`)."""
+
+    split_file: str
+    listed: int
+    missing: list[str]  # listed, but no folder of that name under data.clips
+    unlisted: int  # folders under data.clips the list leaves out
+
+
+def select_listed(scan: ClipScan, split_file: str | Path) -> tuple[ClipScan, SplitSelection]:
+    """The clips (and rejected folders) of `scan` that the split file lists, and which
+    listed names have no folder. The caller decides whether missing ones are an error."""
+    names = read_clip_list(split_file)
+    wanted = set(names)
+    present = {c.name for c in scan.clips} | {Path(p).name for p, _ in scan.rejected}
+    kept = ClipScan([c for c in scan.clips if c.name in wanted],
+                    [(p, r) for p, r in scan.rejected if Path(p).name in wanted])
+    unlisted = len(scan.clips) + len(scan.rejected) - len(kept.clips) - len(kept.rejected)
+    return kept, SplitSelection(str(split_file), len(names), [n for n in names if n not in present], unlisted)
+
+
+def folder_fingerprint(root: Path, fmt: str = "embedded", split_file: str | Path | None = None) -> str | None:
+    """The fingerprint of the clips `root` holds now (None: no folder or no clip yet);
+    with `split_file`, of those it lists."""
     root = Path(root)
-    clips = find_clips(root).clips if root.is_dir() else []
-    return clips_fingerprint(clips) if clips else None
+    scan = find_clips(root, fmt=fmt) if root.is_dir() else ClipScan([], [])
+    if split_file and scan.clips:
+        scan = select_listed(scan, split_file)[0]
+    return clips_fingerprint(scan.clips) if scan.clips else None
 
 
 def clips_fingerprint(clips: list[Clip]) -> str:

@@ -11,6 +11,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import OmegaConf
 
 from deepsight.config import ConfigError, schema_node
+from deepsight.data.clips import FORMATS
 from deepsight.data.samples import LABELS
 
 # Bench2Drive's six cameras, by their clip folders
@@ -30,9 +31,23 @@ def _default_collect() -> list[list[str]]:
 class DataConfig:
     name: str = "embedded"
     clips: str = "${paths.clips}"  # a folder of clips in the Bench2Drive layout
+    # Whose conventions the annotations are in: embedded (the workbench's, as the embedded
+    # world writes them) | bench2drive (a downloaded set: CARLA's compass `theta`, the ego's
+    # box first, NaN compasses; converted once by deepsight.data.bench2drive)
+    format: str = "embedded"
+    # A list of the clips to use under `clips` (one name a line, or Bench2Drive's split
+    # JSON), e.g. the 10 clips of Bench2Drive's mini set inside a base download; a listed
+    # clip with no folder is an error naming it, unless `skip_missing_clips` (counted)
+    split_file: str | None = None
+    skip_missing_clips: bool = False
+    # true: a sample that needs a missing or corrupt frame (annotation or JPEG) is skipped
+    # and counted (data.format=bench2drive; false: an error naming the clip and frame)
+    skip_bad_frames: bool = False
     cameras: list[str] = field(default_factory=lambda: list(CAMERAS))
     history_camera: str = "rgb_front"  # the camera whose past frames the model also sees
-    theta_offset: float = 0.0  # yaw = theta + offset; embedded clips store yaw itself
+    # yaw = theta + offset, for a dataset whose theta is a yaw off by a constant: 0 for both
+    # formats (embedded clips store the yaw; data.format=bench2drive converts the compass)
+    theta_offset: float = 0.0
     stride: int = 5  # a sample every 0.5 s (frames 0.1 s apart are near duplicates)
     # Samples from frame 0, history before the route start repeating its first frame: the
     # pull-away from rest is what the agent faces first (without it no sample shows it).
@@ -85,6 +100,14 @@ class DataConfig:
             raise ConfigError(f"data.labels={cfg.labels!r}: must be one of {list(LABELS)}")
         if cfg.stride < 1:
             raise ConfigError(f"data.stride must be >= 1, got {cfg.stride}")
+        if cfg.format not in FORMATS:
+            raise ConfigError(f"data.format={cfg.format!r}: must be one of {list(FORMATS)}")
+        if cfg.format == "bench2drive" and cfg.theta_offset:
+            raise ConfigError(f"data.theta_offset={cfg.theta_offset}: must be 0 with data.format=bench2drive "
+                              "(the reader turns Bench2Drive's compass into yaw itself)")
+        if cfg.format == "bench2drive" and cfg.labels == "expert_plan":
+            raise ConfigError("data.labels=expert_plan: Bench2Drive clips have no expert_plan; "
+                              "use data.labels=future (the recorded positions)")
         return cfg
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ from deepsight.atomic import write_text_atomic
 from deepsight.cache import CacheError, stable_hash
 from deepsight.conventions import STEP, WAYPOINTS
 from deepsight.data.balance import motions
-from deepsight.data.clips import Clip, ClipError, clips_fingerprint, find_clips
+from deepsight.data.clips import FORMATS, Clip, ClipError, clips_fingerprint, find_clips
 from deepsight.data.datamodule import scenario_of
 from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_samples
 from deepsight.geometry import to_ego
@@ -80,18 +80,23 @@ def far_points(builder: SampleBuilder, keys: Sequence[SampleKey]) -> np.ndarray:
 
 
 def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labels: str = "expert_plan",
-               pad_history: bool = True, progress: bool = True, cache: Path | None = None) -> list[SampleKey]:
+               pad_history: bool = True, progress: bool = True, cache: Path | None = None,
+               keep: Callable[[Clip, int], bool] | None = None) -> list[SampleKey]:
     """The frames between the every-`stride` samples whose label falls in `category` (e.g.
     every braking frame, not every fifth): a rare response gets all the distinct states the
     clips recorded of it instead of one in `stride`. Finding them reads every frame's
     annotation, so with `cache` (a folder) the frames are kept in a JSON file keyed by the
-    clips' fingerprint and the arguments, and read back by the next run."""
+    clips' fingerprint and the arguments, and read back by the next run. `keep` leaves
+    frames out before anything is read (e.g. samples that need a bad frame)."""
     path = None
     if cache is not None:
+        left_out = [] if keep is None else [[clips[k.clip].name, k.frame] for k in _candidates(clips, stride, pad_history)
+                                            if not keep(clips[k.clip], k.frame)]
         key = stable_hash({"clips": clips_fingerprint(list(clips)), "stride": stride, "category": category,
                            "labels": labels, "pad_history": pad_history, "moving_m_s": MOVING,
                            # the thresholds that define the category (brake's key predates this)
-                           **({"straight": STRAIGHT} if category == "swerve" else {})})
+                           **({"straight": STRAIGHT} if category == "swerve" else {}),
+                           **({"left_out": left_out} if left_out else {})})
         path = Path(cache) / f"dense-{category}-{key}.json"
         if path.is_file():
             try:
@@ -100,17 +105,22 @@ def dense_keys(clips: Sequence[Clip], stride: int, category: str = "brake", labe
                 return [SampleKey(index[name], int(f)) for name, f in frames]
             except (ValueError, KeyError, TypeError) as e:
                 raise CacheError(f"{path}: unreadable dense-key cache ({e!r}); delete it to recompute") from e
-    found = _dense_keys(clips, stride, category, labels, pad_history, progress)
+    found = _dense_keys(clips, stride, category, labels, pad_history, progress, keep)
     if path is not None:
         write_text_atomic(path, json.dumps([[clips[k.clip].name, k.frame] for k in found]))
     return found
 
 
-def _dense_keys(clips: Sequence[Clip], stride: int, category: str, labels: str, pad_history: bool,
-                progress: bool) -> list[SampleKey]:
-    builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=pad_history)
-    keys = [k for k in index_samples(clips, 1, history=0 if pad_history else WAYPOINTS * STEP)
+def _candidates(clips: Sequence[Clip], stride: int, pad_history: bool) -> list[SampleKey]:
+    """The frames between the every-`stride` samples."""
+    return [k for k in index_samples(clips, 1, history=0 if pad_history else WAYPOINTS * STEP)
             if (k.frame - (0 if pad_history else WAYPOINTS * STEP)) % stride]
+
+
+def _dense_keys(clips: Sequence[Clip], stride: int, category: str, labels: str, pad_history: bool,
+                progress: bool, keep: Callable[[Clip, int], bool] | None = None) -> list[SampleKey]:
+    builder = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=pad_history)
+    keys = [k for k in _candidates(clips, stride, pad_history) if keep is None or keep(clips[k.clip], k.frame)]
     speed, wp = motions(builder, keys, progress=progress)
     mask = label_masks(speed, wp, far=far_points(builder, keys) if category == "swerve" else None)[category]
     return [k for k, m in zip(keys, mask, strict=True) if m]
@@ -155,8 +165,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--labels", choices=LABELS, default="expert_plan", help="as data.labels")
     p.add_argument("--stride", type=int, default=5, help="frames between samples (as data.stride)")
     p.add_argument("--csv", type=Path, default=None, help="also write the per-scenario table here")
+    p.add_argument("--format", choices=FORMATS, default="embedded", help="as data.format (bench2drive: a downloaded set)")
     a = p.parse_args(argv)
-    scan = find_clips(Path(a.clips))
+    scan = find_clips(Path(a.clips), fmt=a.format)
     for path, why in scan.rejected:
         print(f"rejected {path}: {why}")
     if not scan.clips:

@@ -80,9 +80,10 @@ def motion_dropped(clip: str, frame: int, p: float) -> bool:
 class SampleBuilder:
     """Builds the sample dict of docs/data_format.md for a (clip, frame) key.
 
-    yaw = theta + `theta_offset` (0 for embedded clips, which store the yaw itself; a dataset
-    whose theta is a compass heading configures it). With `vision` (a cache of the frozen
-    vision tower's outputs) a sample carries `image_embeds` instead of images.
+    yaw = theta + `theta_offset` (0 for embedded clips, which store the yaw itself, and for a
+    downloaded Bench2Drive set, whose clips' reader has converted the compass already:
+    deepsight.data.bench2drive). With `vision` (a cache of the frozen vision tower's
+    outputs) a sample carries `image_embeds` instead of images.
 
     `labels`: "future" = the ego's recorded positions 0.5 .. 2.0 s later; "expert_plan" =
     the expert's planned positions at this frame (anno `expert_plan`), which is what the

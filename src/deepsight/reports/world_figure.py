@@ -50,7 +50,7 @@ def _grid(t: int) -> tuple[int, int]:
 
 def world_sample(run: str | Path, sample: int = 0) -> dict[str, Any]:
     """{target, pred: [F, T, D] arrays, cosine: [F], clip, frame} of one validation sample."""
-    from deepsight.data.clips import find_clips
+    from deepsight.data.clips import find_clips, select_listed
     from deepsight.data.config import DataConfig
     from deepsight.data.datamodule import select_keys, split_clips
     from deepsight.data.samples import SampleBuilder, SampleKey
@@ -64,7 +64,8 @@ def world_sample(run: str | Path, sample: int = 0) -> dict[str, Any]:
     if cfg.world.mode != "features":
         raise ValueError(f"{run}: world.mode is {cfg.world.mode!r}; the figure needs latent features (world=dinov3)")
     data = DataConfig.from_cfg(cfg.data)
-    clips = find_clips(data.clips).clips
+    scan = find_clips(data.clips, fmt=data.format)
+    clips = (select_listed(scan, data.split_file)[0] if data.split_file else scan).clips  # the run's clips
     _, val = split_clips(clips, data.val_fraction)
     if not val:
         raise ValueError(f"{run}: its clips in {data.clips} give no validation clip")
@@ -73,7 +74,8 @@ def world_sample(run: str | Path, sample: int = 0) -> dict[str, Any]:
     if not 0 <= sample < len(keys):
         raise ValueError(f"--sample {sample}: {clip.path.name} has {len(keys)} samples")
     key = SampleKey(val[0], keys[sample].frame)
-    targets = build_world_targets(cfg.world, theta_offset=data.theta_offset, progress=False, require=True)
+    targets = build_world_targets(cfg.world, theta_offset=data.theta_offset, progress=False, require=True,
+                                  clip_format=data.format)
     targets.prepare([(clip, key.frame)], progress=False, require=True)
     # the CoT span teacher-forced closed (a simple frame): the figure is about the world queries
     builder = SampleBuilder(clips, data.cameras, data.history_camera, world_targets=targets,

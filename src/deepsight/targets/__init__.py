@@ -8,7 +8,7 @@ For a sample at frame t: the frames t + start, t + start + 0.5 s, .. (`world.sta
 - `world=none`: no targets.
 
     encoder = build_target_encoder(cfg.world)            # None for world=none
-    targets = build_world_targets(cfg.world, theta_offset=cfg.data.theta_offset)
+    targets = build_world_targets(cfg.world, theta_offset=cfg.data.theta_offset, clip_format=cfg.data.format)
     targets.prepare([(clip, frame), ...])                # computes only what is not cached
     targets.get(clip, frame)                             # [F, T, D] float32 | [F, T] int64
 """
@@ -65,10 +65,10 @@ def build_target_encoder(cfg: Any, progress: bool = True, require: bool = False)
 
 
 def build_world_targets(cfg: Any, theta_offset: float = 0.0, progress: bool = True,
-                        require: bool = False) -> WorldTargets | None:
+                        require: bool = False, clip_format: str = "embedded") -> WorldTargets | None:
     """Encoder + view + cache folder from the `world` config; None for world=none.
-    `theta_offset` is data.theta_offset (Bench2Drive's theta is a compass heading)."""
-    spec = world_target_config(cfg, theta_offset=theta_offset)
+    `theta_offset` and `clip_format` are data.theta_offset and data.format."""
+    spec = world_target_config(cfg, theta_offset=theta_offset, clip_format=clip_format)
     encoder = build_target_encoder(spec, progress=progress, require=require)
     if encoder is None:
         return None

@@ -81,7 +81,7 @@ class WorldTargets:
                 "tokens": self.encoder.tokens_per_frame, **self.view.settings()}
 
     def _fingerprint(self, clip: Clip) -> str:
-        return clip_fingerprint(clip.path, ("anno", f"camera/{self.view.camera}"))
+        return clip_fingerprint(clip.path, ("anno", *(f"camera/{c}" for c in self.view.folders)))
 
     def prepare(self, index: Sequence[tuple[Clip | Path | str, int]], progress: bool = True,
                 require: bool = False) -> PrepareStats:
@@ -95,7 +95,7 @@ class WorldTargets:
         stats = PrepareStats(clips=len(by_clip), samples=sum(len(f) for _, f in by_clip.values()))
         opened = {}
         for path, (clip_ref, frames) in by_clip.items():  # fail before any encoding, naming clip and frame
-            opened[path] = as_clip(clip_ref, self.view.camera)
+            opened[path] = as_clip(clip_ref, self.view)
             for t in sorted(frames):
                 self.views.check(opened[path], t)
         bar = tqdm(by_clip.items(), desc=f"world targets ({self.kind})", unit="clip", disable=not progress)

@@ -36,8 +36,9 @@ class WorldTargetConfig:
     cache_dir: Path | None
 
 
-def world_target_config(cfg: Any, theta_offset: float = 0.0) -> WorldTargetConfig:
-    """Parse the `world` node (DictConfig or dict). `theta_offset` is data.theta_offset."""
+def world_target_config(cfg: Any, theta_offset: float = 0.0, clip_format: str = "embedded") -> WorldTargetConfig:
+    """Parse the `world` node (DictConfig or dict). `theta_offset` and `clip_format` are
+    data.theta_offset and data.format (how the clips' poses are read)."""
     d = dict(to_plain(cfg) or {})
     name, mode = d.pop("name", None), d.pop("mode", None)
     if mode == "none":
@@ -45,8 +46,8 @@ def world_target_config(cfg: Any, theta_offset: float = 0.0) -> WorldTargetConfi
     if mode not in MODES:
         raise ConfigError(f"world.mode={mode!r}: must be one of {sorted(MODES) + ['none']}")
     kind, enc_cls = MODES[mode]
-    view = from_dict(ViewConfig, {k: d.pop(k) for k in VIEW_KEYS if k in d} | {"theta_offset": theta_offset},
-                     "world")
+    view = from_dict(ViewConfig, {k: d.pop(k) for k in VIEW_KEYS if k in d}
+                     | {"theta_offset": theta_offset, "clip_format": clip_format}, "world")
     if "cache_dir" not in d:
         raise ConfigError("world.cache_dir: missing (e.g. ${paths.cache}/targets)")
     cache_dir = Path(d.pop("cache_dir"))
@@ -61,7 +62,7 @@ def world_target_config(cfg: Any, theta_offset: float = 0.0) -> WorldTargetConfi
 
 def _schema(name: str, mode: str, encoder: type | None) -> type:
     """The dataclass a world file starts from: name, mode, the view keys of ViewConfig
-    (without theta_offset, which comes from data), cache_dir and the encoder's record."""
+    (without theta_offset and clip_format, which come from data), cache_dir and the encoder's record."""
     fields: list[tuple[str, Any, Any]] = [("name", str, dataclasses.field(default=name)),
                                           ("mode", str, dataclasses.field(default=mode))]
     if encoder is not None:

@@ -70,15 +70,17 @@ class Renders:
     vehicle_cells: np.ndarray | None = None  # int [N, P]: a vehicle in patch p (BEV with bev_semantic)
 
 
-def scan_clips(clips_dir: str | Path | None, camera: str) -> list[Clip]:
-    """Every usable clip under `clips_dir`; rejected folders are counted in the log."""
+def scan_clips(clips_dir: str | Path | None, view: ViewConfig) -> list[Clip]:
+    """Every usable clip under `clips_dir` (read as `view.clip_format`, with the camera
+    folders of `view.folders`); rejected folders are counted in the log."""
+    camera = view.camera
     if not clips_dir:
         raise ValueError("world.encoder.pretrain.clips is not set: pretraining needs a folder of clips")
     root = Path(clips_dir)
     if not root.is_dir() or not any(root.iterdir()):
         raise FileNotFoundError(f"{root}: no clips to pretrain the target encoder on; collect them first "
                                 f"({COLLECT}) or point world.encoder.pretrain.clips at a clips folder")
-    scan = find_clips(root, cameras=(camera,))
+    scan = find_clips(root, cameras=view.folders, fmt=view.clip_format)
     for path, why in scan.rejected:
         log.warning("pretraining skips %s: %s", path, why)
     if scan.rejected:
@@ -90,8 +92,9 @@ def scan_clips(clips_dir: str | Path | None, camera: str) -> list[Clip]:
     return scan.clips
 
 
-def data_fingerprint(clips: list[Clip], camera: str) -> str:
-    return stable_hash([[c.name, clip_fingerprint(c.path, ("anno", f"camera/{camera}"))] for c in clips])
+def data_fingerprint(clips: list[Clip], folders: tuple[str, ...]) -> str:
+    return stable_hash([[c.name, clip_fingerprint(c.path, ("anno", *(f"camera/{f}" for f in folders)))]
+                        for c in clips])
 
 
 def load_renders(clips: list[Clip], view: ViewConfig, max_images: int, size: int, grid: int = 0) -> Renders:
@@ -286,7 +289,7 @@ def encoder_dir(spec: WorldTargetConfig, clips: list[Clip]) -> Path:
     """`<cache_dir>/encoders/<kind>-<key>`: key = encoder config + image source + data."""
     enc, view = spec.encoder, spec.view
     key = stable_hash({"arch": enc.arch(), "images": view.image_settings(),
-                       "data": data_fingerprint(clips, view.camera), "format": 1})
+                       "data": data_fingerprint(clips, view.folders), "format": 1})
     return spec.cache_dir / "encoders" / f"{enc.kind}-{key}"
 
 
@@ -295,7 +298,7 @@ def ensure_encoder(spec: WorldTargetConfig, force: bool = False, progress: bool 
     """The cached encoder folder for this config and data, pretraining it if needed
     (not with `require` or world.encoder.require_cached: then a NotPreparedError)."""
     enc = spec.encoder
-    clips = scan_clips(enc.pretrain.clips, spec.view.camera)
+    clips = scan_clips(enc.pretrain.clips, spec.view)
     out = encoder_dir(spec, clips)
     if (out / DONE).is_file() and not force:
         return out
@@ -403,8 +406,9 @@ def summary(report: dict[str, Any]) -> str:
 
 
 def main(cfg: Any) -> None:
-    # a primary config with a data group (train.yaml) gives Bench2Drive's compass offset
-    spec = world_target_config(cfg.world, theta_offset=float(OmegaConf.select(cfg, "data.theta_offset", default=0.0)))
+    # a primary config with a data group (train.yaml) says how its clips are read
+    spec = world_target_config(cfg.world, theta_offset=float(OmegaConf.select(cfg, "data.theta_offset", default=0.0)),
+                               clip_format=str(OmegaConf.select(cfg, "data.format", default="embedded")))
     if spec.mode == "none":
         raise SystemExit("world=none has no target encoder to pretrain (choose world=dinov3 or world=vae)")
     if spec.encoder.pretrained:

@@ -9,6 +9,10 @@ targets are perspective images and are used as they are.
 BEV pixel convention (docs/data_format.md): ego x (forward) up, ego y (right) to the right;
 `ego_pixel` [row, col] is the pixel whose centre is the ego; so an ego-frame point (x, y)
 in metres lies at col = ego_col + y / mpp, row = ego_row - x / mpp.
+
+`source=annotations` draws each target frame from its annotation boxes as a BEV class map
+(deepsight.targets.anno_bev), directly in the ego frame at t, for clips without usable
+top-down images (a downloaded Bench2Drive set).
 """
 
 from __future__ import annotations
@@ -21,13 +25,17 @@ import cv2
 import numpy as np
 
 from deepsight.conventions import BEV_CLASSES, BEV_COLORS
-from deepsight.data.clips import Clip, ClipError, open_clip
+from deepsight.data.clips import FORMATS, Clip, ClipError, open_clip
+from deepsight.targets.anno_bev import render_annotation_bev
 from deepsight.targets.base import ConfigError
 
 STEP = 5  # frames between target frames: 0.5 s at 10 Hz
 VIEWS = ("bev", "front")
-SOURCES = ("rgb_top_down", "bev_semantic")
+SOURCES = ("rgb_top_down", "bev_semantic", "annotations")
+ANNOTATIONS = "annotations"  # drawn from the boxes: no camera folder
 FRONT_CAMERA = "rgb_front"
+# the grid of annotation-drawn BEVs without meta.json `bev` or world.bev: the embedded BEV's
+ANNOTATION_BEV = {"size": 128, "meters_per_pixel": 0.5}
 
 # bev_semantic class id -> RGB: the embedded world's own fixed top-down colours, so cached
 # targets never change with the weather and a colourised class map looks like rgb_top_down.
@@ -56,7 +64,8 @@ class ViewConfig:
     source: str = "rgb_top_down"  # bev only: rgb_top_down | bev_semantic (colourised)
     bev: BevOverride = field(default_factory=BevOverride)
     fill: tuple[int, int, int] = (0, 0, 0)  # RGB of warped pixels that have no source
-    theta_offset: float = 0.0  # yaw = theta + offset (data.theta_offset; Bench2Drive: -pi/2)
+    theta_offset: float = 0.0  # yaw = theta + offset (data.theta_offset)
+    clip_format: str = "embedded"  # data.format: how clips opened from a path are read
 
     def __post_init__(self) -> None:
         if not 1 <= int(self.frames) <= 5:
@@ -71,6 +80,8 @@ class ViewConfig:
             raise ConfigError(f"world.source={self.source!r}: must be one of {SOURCES}")
         if len(self.fill) != 3 or not all(0 <= int(c) <= 255 for c in self.fill):
             raise ConfigError(f"world.fill={self.fill!r}: must be three 0..255 RGB values")
+        if self.clip_format not in FORMATS:
+            raise ConfigError(f"data.format={self.clip_format!r}: must be one of {FORMATS}")
 
     @property
     def offsets(self) -> tuple[int, ...]:
@@ -80,15 +91,24 @@ class ViewConfig:
 
     @property
     def camera(self) -> str:
-        """The folder under camera/ that the targets are read from."""
+        """The folder under camera/ that the targets are read from (`annotations`: none)."""
         return self.source if self.view == "bev" else FRONT_CAMERA
+
+    @property
+    def folders(self) -> tuple[str, ...]:
+        """The camera folders a clip needs for these targets."""
+        return () if self.camera == ANNOTATIONS else (self.camera,)
 
     def image_settings(self) -> dict[str, Any]:
         """What defines one frame's image before any warp: the camera folder (and the palette
         that colourises a class map)."""
         s: dict[str, Any] = {"camera": self.camera}
-        if self.camera == "bev_semantic":
+        if self.camera in ("bev_semantic", ANNOTATIONS):
             s["palette"] = PALETTE.tolist()
+        if self.camera == ANNOTATIONS:
+            s["grid"] = [ANNOTATION_BEV, self.bev.meters_per_pixel, self.bev.ego_pixel]  # and meta.json's `bev`
+        if self.clip_format != "embedded":  # other poses and boxes (embedded keys stay as they were)
+            s["clip_format"] = self.clip_format
         return s
 
     def settings(self) -> dict[str, Any]:
@@ -103,7 +123,7 @@ class ViewConfig:
     @property
     def interpolation_name(self) -> str:
         # class maps must stay crisp: nearest; RGB renders: bilinear
-        return "nearest" if self.source == "bev_semantic" else "linear"
+        return "linear" if self.source == "rgb_top_down" else "nearest"
 
 
 @dataclass(frozen=True)
@@ -155,9 +175,10 @@ def colourise(ids: np.ndarray, where: str) -> np.ndarray:
     return PALETTE[ids]
 
 
-def as_clip(clip: Clip | Path | str, camera: str) -> Clip:
-    """A Clip (the data module's reader); a path is opened and checked for `camera` images."""
-    return clip if isinstance(clip, Clip) else open_clip(Path(clip), cameras=(camera,))
+def as_clip(clip: Clip | Path | str, view: ViewConfig) -> Clip:
+    """A Clip (the data module's reader); a path is opened as `view.clip_format` and
+    checked for the images of `view.folders`."""
+    return clip if isinstance(clip, Clip) else open_clip(Path(clip), view.folders, view.clip_format)
 
 
 class TargetViews:
@@ -189,6 +210,8 @@ class TargetViews:
 
     def image(self, clip: Clip, src: int, ref: int) -> np.ndarray:
         """Frame `src` as RGB uint8 [H, W, 3], warped into the ego frame at `ref` (-1: as is)."""
+        if self.cfg.camera == ANNOTATIONS:
+            return PALETTE[self.annotation_ids(clip, src, src if ref < 0 else ref)]
         img = clip.image(self.cfg.camera, src)
         if self.cfg.camera == "bev_semantic":
             img = colourise(img, str(clip.image_path(self.cfg.camera, src)))
@@ -204,6 +227,24 @@ class TargetViews:
             return float(a["x"]), float(a["y"]), float(a["theta"]) + float(self.cfg.theta_offset)
         except KeyError as e:
             raise ViewError(f"{clip.path}/anno/{frame:05d}.json.gz: missing key {e} (ego pose)") from e
+
+    def annotation_ids(self, clip: Clip, src: int, ref: int) -> np.ndarray:
+        """Frame `src`'s boxes as BEV class ids [H, W], seen from the ego at frame `ref`."""
+        g = self.annotation_geometry(clip)
+        try:
+            return render_annotation_bev(clip.anno(src), self.pose(clip, ref), g.size, g.meters_per_pixel,
+                                         (g.ego_row, g.ego_col))
+        except (KeyError, IndexError, TypeError, ValueError) as e:
+            raise ViewError(f"{clip.path}/anno/{src:05d}.json.gz: a box lacks {e} (the annotation BEV needs each "
+                            "box's location or center, rotation and extent)") from e
+
+    def annotation_geometry(self, clip: Clip) -> BevGeometry:
+        """The grid of annotation-drawn BEVs: meta.json `bev` (the clip's own BEV grid), else
+        world.bev.meters_per_pixel / ego_pixel on `ANNOTATION_BEV`'s size, else that grid."""
+        size = int(ANNOTATION_BEV["size"])
+        if clip.meta.get("bev") or self.cfg.bev.meters_per_pixel is not None:
+            return bev_geometry(clip, (size, size), self.cfg.bev)
+        return BevGeometry(float(ANNOTATION_BEV["meters_per_pixel"]), size // 2, size // 2, (size, size))
 
     def geometry(self, clip: Clip, shape: tuple[int, int]) -> BevGeometry:
         """The clip's BEV grid: meta.json `bev`, else the world.bev override, else an error."""
