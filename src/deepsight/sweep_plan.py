@@ -27,7 +27,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from deepsight.data.clips import folder_fingerprint
+from deepsight.data.clips import clip_source, folder_fingerprint
 from deepsight.reports.collect import bench_record
 from deepsight.runinfo import config_hash
 from deepsight.sweep import CONF, path_overrides, shared_run, size_settings, table_spec
@@ -114,7 +114,7 @@ def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
     plan = SweepPlan(table=spec.name, size=spec.size, jobs=len(jobs))
     routes = [str(r) for r in config.routes]
     to_train: set[tuple[str, int]] = set()
-    fingerprint = cache(lambda clips: folder_fingerprint(Path(clips)))
+    fingerprint = cache(folder_fingerprint)  # one scan per clip source
     drive_keys: set[tuple[str, str]] = set()
     for row_id, seed in jobs:
         row = spec.row(row_id) if row_id in {r.id for r in spec.rows} else None
@@ -135,7 +135,7 @@ def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
                     plan.drives[r] = plan.drives.get(r, 0) + 1
         else:
             tcfg = compose("train", overrides=[*spec.run_overrides(row, seed), *path_overrides(config)])
-            want = config_hash(tcfg, fingerprint(tcfg.data.clips))
+            want = config_hash(tcfg, fingerprint(*clip_source(tcfg.data)))
             if (want, seed) in to_train:
                 continue  # rows of one config train (and drive) once
             to_train.add((want, seed))

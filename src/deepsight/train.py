@@ -27,7 +27,7 @@ from lightning.pytorch.utilities import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.atomic import write_json_atomic
-from deepsight.data.clips import Clip, folder_fingerprint
+from deepsight.data.clips import Clip, clip_source, folder_fingerprint
 from deepsight.data.config import DataConfig
 from deepsight.data.datamodule import DeepSightDataModule
 from deepsight.data.samples import SampleBuilder
@@ -45,8 +45,7 @@ CONF = str(Path(__file__).resolve().parents[2] / "conf")
 def existing_clips_fingerprint(cfg: DictConfig) -> str | None:
     """The fingerprint of the clips `cfg.data.clips` holds now (None: no clips yet), read
     as `data.format` and chosen by `data.split_file`, as `prepare` reads them."""
-    return folder_fingerprint(Path(cfg.data.clips), OmegaConf.select(cfg, "data.format", default="embedded"),
-                              OmegaConf.select(cfg, "data.split_file", default=None))
+    return folder_fingerprint(*clip_source(cfg.data))
 
 
 def sample_inputs(data: DataConfig, clips: list[Clip], model: DeepSightModel, targets: Any) -> dict[str, Any]:

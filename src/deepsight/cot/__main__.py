@@ -26,7 +26,7 @@ from deepsight.cot.pipeline import (
     cache_key,
     make_annotator,
 )
-from deepsight.data.clips import Clip, find_clips, open_clip
+from deepsight.data.clips import FORMATS, Clip, find_clips, open_clip
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 
@@ -47,11 +47,12 @@ def compose_cot(name: str = "adaptive", overrides: list[str] | None = None, conf
     return CotConfig.from_dict(cfg.cot)
 
 
-def clips_under(root: Path) -> tuple[list[Clip], list[tuple[Path, str]]]:
-    """(clips, rejected folders with the reason): root itself when it is a clip."""
+def clips_under(root: Path, fmt: str = "embedded") -> tuple[list[Clip], list[tuple[Path, str]]]:
+    """(clips, rejected folders with the reason): root itself when it is a clip; read as
+    `fmt` (data.format)."""
     if (root / "anno").is_dir():
-        return [open_clip(root)], []
-    scan = find_clips(root)
+        return [open_clip(root, fmt=fmt)], []
+    scan = find_clips(root, fmt=fmt)
     return scan.clips, scan.rejected
 
 
@@ -65,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stride", type=int, default=1, help="annotate every K-th frame (default 1: all)")
     ap.add_argument("--out", type=Path, help="write the report (and every failed frame) as JSON here")
     ap.add_argument("--conf-dir", type=Path, default=CONF_DIR, help=f"config root (default {CONF_DIR})")
+    ap.add_argument("--format", choices=FORMATS, default="embedded",
+                    help="as data.format (bench2drive: a downloaded set, its compass turned into yaw)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. cot.chat.url=http://host:8000/v1")
     a = ap.parse_intermixed_args(argv)
@@ -77,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if a.stride < 1:
             raise ValueError(f"--stride must be >= 1, got {a.stride}")
-        clips, rejected = clips_under(a.clips)
+        clips, rejected = clips_under(a.clips, a.format)
         for folder, why in rejected:
             print(f"left out {folder.name}: {why}")
         if not clips:

@@ -202,6 +202,13 @@ def folder_fingerprint(root: Path, fmt: str = "embedded", split_file: str | Path
     return clips_fingerprint(scan.clips) if scan.clips else None
 
 
+def clip_source(data: Any) -> tuple[str, str, str | None]:
+    """Where the clips of a `data` config (node or mapping) come from: its folder, format
+    and split file, the arguments of `folder_fingerprint` (callers cache by them)."""
+    split = data.get("split_file")
+    return str(data["clips"]), str(data.get("format") or "embedded"), None if split is None else str(split)
+
+
 def clips_fingerprint(clips: list[Clip]) -> str:
     """12 hex digits of a clip set: each clip's name and annotation files (not their
     modification times: copied data keeps it). A run records it; more or other clips

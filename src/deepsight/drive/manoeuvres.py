@@ -75,7 +75,7 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
     inp = loaded.inputs
     data_cfg = (loaded.results.get("config") or {}).get("data") or {}
     root = Path(clips_root or data_cfg.get("clips") or "data/clips/embedded")
-    clips = find_clips(root).clips
+    clips = find_clips(root, fmt=str(data_cfg.get("format") or "embedded")).clips  # read as the run read them
     if not clips:
         raise ValueError(f"{root}: no readable clip")
     labels = str(data_cfg.get("labels", "expert_plan"))

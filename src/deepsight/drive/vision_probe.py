@@ -76,7 +76,8 @@ def probe(run: str | Path, clips_root: str | Path | None = None, ahead: float = 
     loaded = load_run(run)
     cfg = loaded.results.get("config") or {}
     root = Path(clips_root or (cfg.get("data") or {}).get("clips") or "data/clips/embedded")
-    clips = sorted(find_clips(root).clips, key=lambda c: hashlib.sha1(c.name.encode()).hexdigest())[:max_clips]
+    fmt = str((cfg.get("data") or {}).get("format") or "embedded")  # read as the run read them
+    clips = sorted(find_clips(root, fmt=fmt).clips, key=lambda c: hashlib.sha1(c.name.encode()).hexdigest())[:max_clips]
     if len(clips) < 2:
         raise ValueError(f"{root}: the probe needs 2 or more clips (one to hold out), found {len(clips)}")
     inp = loaded.inputs

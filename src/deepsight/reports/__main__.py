@@ -17,12 +17,13 @@ from .render import write_report
 from .spec import ReportSpecError, Row, TableSpec, load_specs
 
 
-def composed_runs(spec: TableSpec, fingerprint: Callable[[str], str | None], extra: list[str]) -> Expected:
+def composed_runs(spec: TableSpec, fingerprint: Callable[..., str | None], extra: list[str]) -> Expected:
     """Each trained row's run as `python -m deepsight.train` composes it from conf/ now
     (plus `extra`, e.g. the paths the sweep ran with), with the fingerprint of the clips its
-    data.clips holds (None when there are none here)."""
+    data config reads (`fingerprint(*clip_source(cfg.data))`; None when there are none here)."""
     import deepsight.schemas  # noqa: F401  (registers the training schemas)
     from deepsight.config import compose
+    from deepsight.data.clips import clip_source
 
     def expected(row: Row, seed: int) -> tuple[dict[str, Any], str | None]:
         overrides = [*spec.run_overrides(row, seed), *extra]
@@ -30,7 +31,7 @@ def composed_runs(spec: TableSpec, fingerprint: Callable[[str], str | None], ext
             cfg = compose("train", overrides)
         except Exception as e:  # an ablation that does not exist, a bad train_overrides key
             raise ReportSpecError(f"{spec.path}: row {row.id}: cannot compose {' '.join(overrides)}: {e}") from e
-        return cfg, fingerprint(cfg.data.clips)
+        return cfg, fingerprint(*clip_source(cfg.data))
 
     return expected
 
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from deepsight.data.clips import folder_fingerprint
 
-    fingerprint = cache(folder_fingerprint)  # one scan per clips folder, not per table
+    fingerprint = cache(folder_fingerprint)  # one scan per clip source, not per table
     written: dict[str, list] = {}
     for spec in specs:
         if args.tables and spec.name not in args.tables:
