@@ -91,6 +91,30 @@ def test_sweep_trains_links_drives_and_resumes(tmp_path, sim_clips):
     assert (base / "results.json").stat().st_mtime_ns == stamp
     assert sorted((base / "closed_loop" / "dev10" / "wandb").glob("offline-run-*")) == wandb_runs  # none logged
 
+    # the plan counts as done only what the jobs would keep: the same config, driven alike
+    from hydra import initialize_config_dir
+
+    from deepsight.sweep_plan import plan_sweep
+
+    def plan(extra: list[str] = ()):
+        cfg = compose_sweep(sweeps / "smoke.yaml", ["row=x", f"paths.clips={sim_clips}",
+                                                    f"paths.cache={tmp_path / 'cache'}", f"paths.runs={runs}", *extra])
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            return plan_sweep(cfg, [])
+
+    p = plan()
+    assert (p.trainings, p.drives, p.trained, p.driven, p.refused) == (0, {}, 1, 2, []), p.line()
+    p = plan(["eval_overrides=['max_steps=13']"])  # other drive settings: both drives again
+    assert (p.trainings, p.drives, p.trained, p.driven) == (0, {"dev10": 2}, 1, 0), p.line()
+    body = (base / "results.json").read_text()
+    other = json.loads(body)
+    other["config"]["optim"]["lr"] = 0.5  # as if trained with another config under this name
+    (base / "results.json").write_text(json.dumps(other))
+    p = plan()
+    assert p.refused == [str(runs / "train" / "baseline" / "seed0")] and "refused, trained with another" in p.line()
+    assert (p.trainings, p.trained) == (0, 0), p.line()
+    (base / "results.json").write_text(body)
+
     # the same sweep with other sim settings: the stored figures are not reused under them,
     # and the folder driven with the old ones is not resumed (a clear refusal)
     done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "--config-dir", str(sweeps), "--config-name",

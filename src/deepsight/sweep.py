@@ -118,7 +118,7 @@ def evaluate_into(record_path: Path, record: dict[str, Any], eval_cfg: DictConfi
     """Drive `routes` (if not current) and store the summary under closed_loop.<routes>;
     `on_driven(entry)` after a new summary (the W&B eval run)."""
     entry = record.get("closed_loop", {}).get(routes)
-    identity = identity_hash(evaluation_identity(eval_cfg, agent_name))
+    identity = drive_identity(eval_cfg, agent_name)
     if is_current(entry, identity):
         log.info("%s: closed_loop.%s is complete for this agent and checkpoint: not driven again", record_path, routes)
         return entry
@@ -143,6 +143,24 @@ def eval_config(cfg: DictConfig, agent: str, routes: str, out: Path, extra: list
     return compose("evaluate", overrides=[f"agent={agent}", f"routes={routes}", f"out={out}", "video=none",
                                           f"workers={cfg.workers}", *path_overrides(cfg), *cap,
                                           *size.get("eval_overrides", []), *extra])
+
+
+def trained_eval(cfg: DictConfig, real: Path, routes: str) -> tuple[DictConfig, Path]:
+    """The evaluation of a trained run (its own folder, a linked run resolved) on `routes`,
+    and the folder it drives into."""
+    out = real / "closed_loop" / routes
+    return eval_config(cfg, "deepsight", routes, out, [f"agent.run={real}", *cfg.eval_overrides]), out
+
+
+def reference_eval(cfg: DictConfig, reference: str, routes: str) -> tuple[DictConfig, Path]:
+    """The evaluation of a reference agent on `routes`, and the folder it drives into."""
+    out = Path(cfg.paths.runs) / "reference" / reference / routes
+    return eval_config(cfg, reference, routes, out, list(cfg.eval_overrides)), out
+
+
+def drive_identity(eval_cfg: DictConfig, agent_name: str) -> str:
+    """The hash a closed_loop entry of this evaluation carries (`is_current` compares it)."""
+    return identity_hash(evaluation_identity(eval_cfg, agent_name))
 
 
 def shared_run(runs: Path, seed: int, want: str, name: str) -> Path | None:
@@ -202,8 +220,7 @@ def run_trained(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     record_path = real / "results.json"
     record = json.loads(record_path.read_text())
     for routes in cfg.routes:
-        out = real / "closed_loop" / routes
-        ecfg = eval_config(cfg, "deepsight", routes, out, [f"agent.run={real}", *cfg.eval_overrides])
+        ecfg, out = trained_eval(cfg, real, routes)
         entry = evaluate_into(record_path, record, ecfg, out, "deepsight", routes,
                               on_driven=lambda e, r=routes, o=out: log_eval(cfg, spec, row, r, e, o))
         record = json.loads(record_path.read_text())
@@ -222,8 +239,8 @@ def run_reference(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
         {"name": row.reference, "reference": True}
     ref_dir.mkdir(parents=True, exist_ok=True)
     for routes in cfg.routes:
-        ecfg = eval_config(cfg, row.reference, routes, ref_dir / routes, list(cfg.eval_overrides))
-        entry = evaluate_into(record_path, record, ecfg, ref_dir / routes, row.reference, routes,
+        ecfg, out = reference_eval(cfg, row.reference, routes)
+        entry = evaluate_into(record_path, record, ecfg, out, row.reference, routes,
                               on_driven=lambda e, r=routes: log_eval(cfg, spec, row, r, e, ref_dir / r))
         record = json.loads(record_path.read_text())
         print(f"sweep: reference {row.reference} on {routes}: DS {entry['driving_score']:.2f} -> {record_path}")

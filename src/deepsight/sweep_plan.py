@@ -3,8 +3,9 @@
 `deepsight.sweep`'s multirun calls `ExpectedTime.on_multirun_start` (a Hydra callback,
 conf/sweep_job.yaml) once, before its first job. It lists the grid's jobs (row x seed, the
 command line's `row=`/`seed=` included), counts what is already done the way the jobs
-decide it (a finished run record; a complete `closed_loop.<routes>` entry; a benchmark
-record of the same arguments), counts rows of one config once (the sweep links them), and
+decide it (a finished run record of the same config, else named as refused; a complete
+`closed_loop.<routes>` entry driven as the job would drive it now; a benchmark record of
+the same arguments), counts rows of one config once (the sweep links them), and
 multiplies what is left by the size's measured costs (`sizes.<size>.cost_s`). It reads
 records and composes configs; it trains and drives nothing. The same, without starting:
 
@@ -16,7 +17,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -30,7 +33,17 @@ from omegaconf import DictConfig
 from deepsight.data.clips import clip_source, folder_fingerprint
 from deepsight.reports.collect import bench_record
 from deepsight.runinfo import config_hash
-from deepsight.sweep import CONF, path_overrides, shared_run, size_settings, table_spec
+from deepsight.sweep import (
+    CONF,
+    drive_identity,
+    is_current,
+    path_overrides,
+    reference_eval,
+    shared_run,
+    size_settings,
+    table_spec,
+    trained_eval,
+)
 
 
 @dataclass
@@ -48,6 +61,7 @@ class SweepPlan:
     seconds: float | None = None
     unmeasured: list[str] = field(default_factory=list)  # the stages with no measured cost
     unreadable: list[str] = field(default_factory=list)  # records that could not be read (counted as to do)
+    refused: list[str] = field(default_factory=list)  # finished runs of another config: their jobs will refuse them
 
     def line(self) -> str:
         left = [f"{self.trainings} trainings"] + [f"{n} {r} drives" for r, n in sorted(self.drives.items())]
@@ -59,6 +73,9 @@ class SweepPlan:
         else:
             when = f"expected {_hms(self.seconds)} run one job at a time on the 2-core laptop"
         bad = f"; unreadable records, counted as to do: {', '.join(self.unreadable)}" if self.unreadable else ""
+        if self.refused:
+            bad += (f"; refused, trained with another config (move them or give another name): "
+                    f"{', '.join(self.refused)}")
         return f"sweep {self.table} (size={self.size}): {self.jobs} jobs; to do: {', '.join(left)}; {done}; {when}{bad}"
 
 
@@ -100,9 +117,15 @@ def _record(path: Path, plan: SweepPlan) -> dict[str, Any]:
     return body
 
 
-def _complete(record: dict[str, Any], routes: str) -> bool:
-    e = (record.get("closed_loop") or {}).get(routes) or {}
-    return bool(e) and e.get("routes_evaluated") == e.get("routes_expected")
+def _count_drive(plan: SweepPlan, record: dict[str, Any], routes: str, identity: Callable[[], str]) -> None:
+    """A drive is done when its closed_loop entry is complete and driven as the job would
+    drive it now (`identity()`: agent, checkpoint, routes, sim, step cap): an entry of other
+    settings is driven again."""
+    entry = (record.get("closed_loop") or {}).get(routes)
+    if entry and is_current(entry, identity()):
+        plan.driven += 1
+    else:
+        plan.drives[routes] = plan.drives.get(routes, 0) + 1
 
 
 def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
@@ -129,10 +152,8 @@ def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
                 if (row.reference, r) in drive_keys:
                     continue
                 drive_keys.add((row.reference, r))
-                if _complete(rec, r):
-                    plan.driven += 1
-                else:
-                    plan.drives[r] = plan.drives.get(r, 0) + 1
+                _count_drive(plan, rec, r, lambda r=r, ref=row.reference: drive_identity(
+                    reference_eval(config, ref, r)[0], ref))
         else:
             tcfg = compose("train", overrides=[*spec.run_overrides(row, seed), *path_overrides(config)])
             want = config_hash(tcfg, fingerprint(*clip_source(tcfg.data)))
@@ -142,15 +163,18 @@ def plan_sweep(config: DictConfig, task: list[str] | None = None) -> SweepPlan:
             own = runs / "train" / row.run / f"seed{seed}"
             twin = None if (own / "results.json").is_file() else shared_run(runs, seed, want, row.run)
             rec = _record((twin or own) / "results.json", plan)
-            if rec.get("status") == "finished":
+            finished = rec.get("status") == "finished"
+            if finished and config_hash(rec.get("config") or {}, rec.get("data_fingerprint")) != want:
+                plan.refused.append(str(own))  # the job refuses a run of another config: nothing below is done
+                continue
+            if finished:
                 plan.trained += 1
             else:
                 plan.trainings += 1
+            real = Path(os.path.relpath((twin or own).resolve()))  # as the job drives it
             for r in routes:
-                if _complete(rec, r):
-                    plan.driven += 1
-                else:
-                    plan.drives[r] = plan.drives.get(r, 0) + 1
+                _count_drive(plan, rec if finished else {}, r,
+                             lambda r=r, real=real: drive_identity(trained_eval(config, real, r)[0], "deepsight"))
     cost = size.get("cost_s") or {}
     total, unmeasured = 0.0, []
     for stage, n in [("train", plan.trainings), *plan.drives.items(), ("bench", plan.bench)]:
