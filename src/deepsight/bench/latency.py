@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from deepsight.bench.train import COT, ROWS, samples
+from deepsight.bench.train import COT, ROWS, _sync, samples
 from deepsight.model.config import DeepSightConfig, ModelConfig
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.processor import ModelBatch
@@ -153,12 +153,6 @@ def cot_rate_from_eval(eval_dir: Path) -> float:
 
 
 # -- one replan ------------------------------------------------------------------------
-def _sync(device: torch.device) -> None:
-    """CUDA kernels run asynchronously: wait for them before reading the clock."""
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def build_model(key: str, kwargs: dict[str, Any], cot_tokens: int, device: torch.device) -> DeepSightModel:
     """The model of ROWS[key] with random weights, CoT capped at `cot_tokens` body tokens."""
     world, cot = ROWS[key]

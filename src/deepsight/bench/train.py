@@ -14,7 +14,9 @@ from __future__ import annotations
 import argparse
 import resource
 import time
-from dataclasses import dataclass
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -39,7 +41,11 @@ class Result:
     name: str
     samples_per_s: float
     step_s: float
-    tokens: dict[str, int]
+    tokens: dict[str, int]  # per sample, by component (processor.token_budget)
+    params: dict[str, int] = field(default_factory=dict)  # DeepSightModel.count_parameters
+    text_layers: int = 0  # the LLM's decoder layers and width (attention FLOPs)
+    hidden: int = 0
+    vision_patches: int = 0  # per sample, through the tower each step (0: cached outputs)
 
 
 def samples(cfg: DeepSightConfig, n: int, seed: int = 0) -> list[dict]:
@@ -62,11 +68,20 @@ def samples(cfg: DeepSightConfig, n: int, seed: int = 0) -> list[dict]:
     return out
 
 
-def measure(name: str, world: WorldSpec, cot: bool, batch: int, steps: int, cached: bool) -> Result:
+def measure(name: str, world: WorldSpec, cot: bool, batch: int, steps: int, cached: bool,
+            model_kwargs: dict[str, Any] | None = None, device: torch.device | None = None,
+            autocast: torch.dtype | None = None) -> Result:
+    """Median time of one training step (forward + backward + AdamW) over `steps` after a
+    warm-up step, on `device` (CPU by default) with the model `model_kwargs` gives
+    (ModelConfig fields; default the tiny model) and, with `autocast`, mixed precision as
+    Lightning's bf16-mixed runs it."""
+    device = device or torch.device("cpu")
     torch.manual_seed(0)
-    model = DeepSightModel.from_config(DeepSightConfig(model=ModelConfig(cot=cot), world=world), extra_texts=[COT])
+    cfg = DeepSightConfig(model=ModelConfig(cot=cot, **(model_kwargs or {})), world=world)
+    model = DeepSightModel.from_config(cfg, extra_texts=[COT]).to(device)
     proc = model.make_processor()
-    batches = [proc(samples(model.cfg, batch, seed=k)) for k in range(steps + 1)]
+    batches = [proc(samples(model.cfg, batch, seed=k)).to(device) for k in range(steps + 1)]
+    patches = 0 if cached else int(batches[0].pixel_values.shape[0]) // batch
     if cached:  # what the vision-feature cache hands the processor
         with torch.no_grad():
             for b in batches:
@@ -76,15 +91,26 @@ def measure(name: str, world: WorldSpec, cot: bool, batch: int, steps: int, cach
     model.train()
     times = []
     for k, b in enumerate(batches):
+        _sync(device)
         t = time.perf_counter()
-        loss = model(b).loss
+        with torch.autocast(device.type, dtype=autocast) if autocast is not None else nullcontext():
+            loss = model(b).loss
         loss.backward()
         opt.step()
         opt.zero_grad(set_to_none=True)
+        _sync(device)
         if k:  # the first step warms up allocators and kernels
             times.append(time.perf_counter() - t)
     step = float(np.median(times))
-    return Result(name, batch / step, step, proc.token_budget(samples(model.cfg, 1)[0]))
+    text = model.vlm.config.text_config
+    return Result(name, batch / step, step, proc.token_budget(samples(model.cfg, 1)[0]), model.count_parameters(),
+                  int(text.num_hidden_layers), int(text.hidden_size), patches)
+
+
+def _sync(device: torch.device) -> None:
+    """CUDA runs asynchronously: wait for its kernels before reading the clock."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
 
 
 def main(argv: list[str] | None = None) -> None:
