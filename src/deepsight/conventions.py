@@ -14,11 +14,20 @@ DT = STEP / HZ  # s
 WAYPOINTS = 4  # 2 s horizon
 
 
-def history_frames(t: int, n: int = WAYPOINTS, pad: bool = True) -> list[int]:
-    """The frames 0.5, 1.0, .. n*0.5 s before t. With `pad`, those before the clip's start
-    are its first frame (at a route start the ego has stood there): what the closed-loop
-    agent sees in its first 2 s, so samples may start at frame 0."""
-    frames = [t - STEP * k for k in range(1, n + 1)]
+def frame_step(hz: float = HZ) -> int:
+    """Frames in 0.5 s for a source recorded at `hz` (10 Hz clips: 5; nuScenes keyframes,
+    2 Hz: 1)."""
+    step = round(hz * DT)
+    if step < 1 or abs(step - hz * DT) > 1e-6:
+        raise ValueError(f"frames at {hz} Hz do not fall on the 0.5 s waypoint grid")
+    return step
+
+
+def history_frames(t: int, n: int = WAYPOINTS, pad: bool = True, step: int = STEP) -> list[int]:
+    """The frames 0.5, 1.0, .. n*0.5 s before t (`step` frames per 0.5 s). With `pad`, those
+    before the clip's start are its first frame (at a route start the ego has stood there):
+    what the closed-loop agent sees in its first 2 s, so samples may start at frame 0."""
+    frames = [t - step * k for k in range(1, n + 1)]
     return [max(0, f) for f in frames] if pad else frames
 
 

@@ -79,12 +79,12 @@ class DeepSightLitModule(L.LightningModule):
         if not self.decode_val:
             return
         preds = self.model.predict(batch)
-        gt = batch.waypoints.detach().cpu().numpy()  # [B, 4, 2]
+        gt = batch.waypoints.detach().cpu().numpy()  # [B, T, 2]
         pred = np.stack([p.waypoints for p in preds])
         speed = batch.speed.cpu().numpy()
         boxed = bool(batch.meta) and all("future_boxes" in m for m in batch.meta)
         flags = collision_flags(pred, gt, [m["future_boxes"] for m in batch.meta]) if boxed else None
-        self.val_open_loop.update(l2_errors(pred, gt), l2_errors(constant_velocity(speed), gt), gt, speed,
+        self.val_open_loop.update(l2_errors(pred, gt), l2_errors(constant_velocity(speed, gt.shape[1], self.model.cfg.actions.dt), gt), gt, speed,
                                   sum(not p.ok for p in preds), flags)
         for p in preds:
             if not p.ok:

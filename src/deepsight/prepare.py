@@ -27,6 +27,7 @@ import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
 from deepsight.cache import NotPreparedError
+from deepsight.config import ConfigError
 from deepsight.data.clips import Clip, ClipError, clips_fingerprint, find_clips, select_listed
 from deepsight.data.config import DataConfig
 from deepsight.data.datamodule import select_keys
@@ -67,7 +68,7 @@ def load_clips(data: DataConfig, require: bool = False, cache: Path | None = Non
     `data.skip_bad_frames`."""
     root = Path(data.clips)
     cams = tuple(data.cameras)
-    if data.format == "bench2drive":  # the audit checks the JPEGs of every camera a sample reads
+    if data.format in ("bench2drive", "nuscenes"):  # the JPEGs of every camera a sample reads are checked
         cams = tuple(dict.fromkeys([*cams, data.history_camera]))
     stats = {} if stats is None else stats
     empty = not root.is_dir() or not find_clips(root, fmt=data.format).clips
@@ -94,6 +95,10 @@ def load_clips(data: DataConfig, require: bool = False, cache: Path | None = Non
                  split.listed - len(split.missing), split.listed, split.unlisted)
         stats["split"] = {"split_file": split.split_file, "listed": split.listed, "missing": split.missing,
                           "unlisted": split.unlisted}
+    if data.format == "nuscenes" and data.split:  # the devkit's named scene list (mini_train / mini_val)
+        from deepsight.data.nuscenes import select_split
+
+        scan = select_split(scan, data.split)
     clips, broken = scan.clips, list(scan.rejected)
     if data.format == "bench2drive":
         from deepsight.data.bench2drive import audit_clips, bad_frames_error
@@ -155,6 +160,14 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
     stats: dict[str, Any] = {}
     t = t0 = time.perf_counter()
     data = DataConfig.from_cfg(cfg.data)
+    if data.waypoints != int(cfg.actions.waypoints):  # labels and action tokens must hold as many
+        raise ConfigError(f"data.waypoints={data.waypoints} but actions.waypoints={cfg.actions.waypoints}: the "
+                          "labels and the model's plan must have as many waypoints (set both, e.g. "
+                          "data=nuscenes actions.waypoints=6)")
+    if data.format == "nuscenes" and cfg.world.mode != "none":
+        raise ConfigError(f"world.mode={cfg.world.mode} with data.format=nuscenes: world targets read frames "
+                          "0.5 s apart at 10 Hz (deepsight.targets.views.STEP) and nuScenes keyframes are 2 Hz; "
+                          "use world=none (a nuScenes world target is not implemented yet)")
     clips, rejected = load_clips(data, require, Path(cfg.paths.cache) / "bench2drive", stats)
     pad = data.pad_history
     # Bench2Drive clips: samples that need a bad frame are left out before anything reads
@@ -175,7 +188,7 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
             log.info("data.dense_%ss: %d %s frames between the every-%d samples added", category, len(found),
                      category, data.stride)
             extra += found
-    usable_keys, skipped = select_keys(clips, data.stride, usable, pad, extra)
+    usable_keys, skipped = select_keys(clips, data.stride, usable, pad, extra, data.waypoints)
     frames = [(clips[k.clip], k.frame) for k in usable_keys]
     if "bench2drive" in stats:
         stats["bench2drive"].samples_skipped = skipped
@@ -197,7 +210,7 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
     keep = usable
     if cot_index is not None:
         keep = cot_index.usable if usable is None else (lambda c, f: usable(c, f) and cot_index.usable(c, f))
-    keys, dropped = select_keys(clips, data.stride, keep, pad, extra)
+    keys, dropped = select_keys(clips, data.stride, keep, pad, extra, data.waypoints)
     dropped -= skipped  # those are counted as skipped, not as dropped by CoT filtering
     timing["cot_s"] = time.perf_counter() - t
 

@@ -79,6 +79,11 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "data.split_file": (None, "stride"),
     "data.skip_missing_clips": (False, "stride"),
     "data.skip_bad_frames": (False, "stride"),
+    # 2026-12-19: nuScenes scenes (data.format=nuscenes) and labels of other lengths; 4 waypoints before
+    "data.root": (None, "stride"),
+    "data.version": ("v1.0-mini", "stride"),
+    "data.split": (None, "stride"),
+    "data.waypoints": (4, "stride"),
 }
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from deepsight.cache import clip_fingerprint, stable_hash
 
 CAMERAS = ("front", "front_left", "front_right", "back", "back_left", "back_right")
-FORMATS = ("embedded", "bench2drive")  # data.format: whose conventions the annotations are in
+FORMATS = ("embedded", "bench2drive", "nuscenes")  # data.format: whose conventions the annotations are in
 
 
 class ClipError(ValueError):
@@ -93,6 +93,9 @@ def open_clip(path: Path, cameras: tuple[str, ...] = (), fmt: str = "embedded") 
         from deepsight.data.bench2drive import open_bench2drive_clip  # it imports this module
 
         return open_bench2drive_clip(path, tuple(cameras))
+    if fmt == "nuscenes":
+        raise ClipError(f"{path}: nuScenes scenes are read from their version's tables (find_clips(<root>/<version>, "
+                        "fmt='nuscenes')), not as clip folders")
     if fmt != "embedded":
         raise ValueError(f"data.format={fmt!r}: must be one of {FORMATS}")
     anno = path / "anno"
@@ -128,6 +131,10 @@ def find_clips(root: Path, cameras: tuple[str, ...] = (), fmt: str = "embedded")
     being written (names starting with '.' or ending in '.tmp') and broken clips are
     returned in `rejected`."""
     root = Path(root)
+    if fmt == "nuscenes":  # `root` is a nuScenes version's tables folder: its scenes are the clips
+        from deepsight.data.nuscenes import find_scenes  # it imports this module
+
+        return find_scenes(root, cameras)
     if not root.is_dir():
         raise ClipError(f"{root}: no such clips folder")
     clips, rejected = [], []
@@ -212,5 +219,6 @@ def clip_source(data: Any) -> tuple[str, str, str | None]:
 def clips_fingerprint(clips: list[Clip]) -> str:
     """12 hex digits of a clip set: each clip's name and annotation files (not their
     modification times: copied data keeps it). A run records it; more or other clips
-    make another run."""
-    return stable_hash(sorted((c.name, clip_fingerprint(c.path, ("anno",), mtimes=False)) for c in clips), 12)
+    make another run. A nuScenes scene gives its own (`NuScenesScene.fingerprint`)."""
+    return stable_hash(sorted((c.name, c.fingerprint() if hasattr(c, "fingerprint") else
+                               clip_fingerprint(c.path, ("anno",), mtimes=False)) for c in clips), 12)

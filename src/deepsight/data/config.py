@@ -40,6 +40,16 @@ class DataConfig:
     # clip with no folder is an error naming it, unless `skip_missing_clips` (counted)
     split_file: str | None = None
     skip_missing_clips: bool = False
+    # nuScenes (data.format=nuscenes, conf/data/nuscenes.yaml): the dataroot holding
+    # <version>/*.json and samples/CAM_*/ (`clips` is then <root>/<version>), and the scenes
+    # to use: mini_train | mini_val (the devkit's v1.0-mini split; null: every scene of the
+    # version; for train/val of v1.0-trainval, a split_file of scene names)
+    root: str | None = None
+    version: str = "v1.0-mini"
+    split: str | None = None
+    # future positions per label, 0.5 s apart: 4 (2 s, the embedded world and Bench2Drive);
+    # nuScenes' protocol 6 (3 s). Must equal actions.waypoints (checked before training)
+    waypoints: int = 4
     # true: a sample that needs a missing or corrupt frame (annotation or JPEG) is skipped
     # and counted (data.format=bench2drive; false: an error naming the clip and frame)
     skip_bad_frames: bool = False
@@ -102,6 +112,19 @@ class DataConfig:
             raise ConfigError(f"data.stride must be >= 1, got {cfg.stride}")
         if cfg.format not in FORMATS:
             raise ConfigError(f"data.format={cfg.format!r}: must be one of {list(FORMATS)}")
+        if cfg.waypoints < 1:
+            raise ConfigError(f"data.waypoints must be >= 1, got {cfg.waypoints}")
+        if cfg.split is not None and cfg.format != "nuscenes":
+            raise ConfigError(f"data.split={cfg.split!r}: only for data.format=nuscenes (elsewhere data.split_file)")
+        if cfg.format == "nuscenes":
+            from deepsight.data.nuscenes import SPLITS
+
+            if cfg.split is not None and cfg.split not in SPLITS:
+                raise ConfigError(f"data.split={cfg.split!r}: must be one of {list(SPLITS)} or null "
+                                  "(v1.0-trainval's train/val: data.split_file=<a list of scene names>)")
+            if cfg.labels != "future" or cfg.theta_offset:
+                raise ConfigError("data.format=nuscenes needs data.labels=future and data.theta_offset=0 (the "
+                                  "reader converts nuScenes' poses itself; there is no expert plan)")
         if cfg.format == "bench2drive" and cfg.theta_offset:
             raise ConfigError(f"data.theta_offset={cfg.theta_offset}: must be 0 with data.format=bench2drive "
                               "(the reader turns Bench2Drive's compass into yaw itself)")

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, RandomSampler, Sampler, WeightedRandomSampler
 
-from deepsight.conventions import STEP, WAYPOINTS
+from deepsight.conventions import WAYPOINTS
 from deepsight.data.clips import Clip
 from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
 
@@ -56,12 +56,14 @@ class SampleDataset(Dataset):
 
 def select_keys(clips: Sequence[Clip], stride: int = 1,
                 keep: Callable[[Clip, int], bool] | None = None,
-                pad_history: bool = False, extra: Sequence[SampleKey] = ()) -> tuple[list[SampleKey], int]:
+                pad_history: bool = False, extra: Sequence[SampleKey] = (),
+                waypoints: int = WAYPOINTS) -> tuple[list[SampleKey], int]:
     """Indexed samples (from frame 0 with `pad_history`) and `extra` keys (e.g. the
     braking frames between them), minus those `keep` rejects (e.g. frames whose CoT
     annotation was rejected); returns the keys and how many were dropped, which the
     caller reports."""
-    keys = sorted({*index_samples(clips, stride=stride, history=0 if pad_history else WAYPOINTS * STEP), *extra},
+    keys = sorted({*index_samples(clips, stride=stride, history=0 if pad_history else None, waypoints=waypoints),
+                   *extra},
                   key=lambda k: (k.clip, k.frame))
     if keep is None:
         return keys, 0

@@ -1,7 +1,9 @@
 """Training samples from clips: history, current views, ego state, future waypoints.
 
-A sample at frame t needs `history` frames before it and `future` frames after it (both
-at 10 Hz), so only those frames are indexed. Every key is documented in
+A sample at frame t needs `history` frames before it and `future` frames after it, so
+only those frames are indexed. Waypoints and history frames are 0.5 s apart: 5 frames of
+a 10 Hz clip, 1 keyframe of a nuScenes scene (2 Hz): a source says its rate in
+`meta["hz"]` (default 10, `source_step`). Every key is documented in
 docs/data_format.md ("Training samples").
 """
 
@@ -15,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from deepsight.conventions import STEP, WAYPOINTS, history_frames
+from deepsight.conventions import HZ, WAYPOINTS, frame_step, history_frames
 from deepsight.data.clips import Clip, ClipError
 from deepsight.geometry import box_corners, to_ego
 from deepsight.metrics.open_loop import OTHER, VEHICLE, WALKER, FutureBoxes
@@ -56,13 +58,23 @@ class SampleKey:
     frame: int
 
 
-def index_samples(clips: Sequence[FrameSource], stride: int = 1, history: int = WAYPOINTS * STEP,
-                  future: int = WAYPOINTS * STEP) -> list[SampleKey]:
-    """Frames that have `history` frames before (0 with padded history) and `future`
-    frames after them."""
+def source_step(clip: FrameSource) -> int:
+    """Frames per 0.5 s of a frame source: from its `meta["hz"]` (10 Hz when it has none)."""
+    meta = getattr(clip, "meta", None) or {}
+    return frame_step(float(meta.get("hz", HZ)))
+
+
+def index_samples(clips: Sequence[FrameSource], stride: int = 1, history: int | None = None,
+                  future: int | None = None, waypoints: int = WAYPOINTS) -> list[SampleKey]:
+    """Frames that have `history` frames before (0 with padded history; default 4 history
+    steps) and `future` frames after them (default `waypoints` steps; a step is 0.5 s of
+    the clip's frames, `source_step`)."""
     keys = []
     for ci, clip in enumerate(clips):
-        keys += [SampleKey(ci, t) for t in range(history, clip.frames - future, stride)]
+        step = source_step(clip)
+        h = WAYPOINTS * step if history is None else history
+        f = waypoints * step if future is None else future
+        keys += [SampleKey(ci, t) for t in range(h, clip.frames - f, stride)]
     return keys
 
 
@@ -92,7 +104,8 @@ class SampleBuilder:
     repeats it (`history_frames`); the past waypoints then sit at the origin.
     `with_targets=False` builds the model input only (the closed-loop agent).
     `future_boxes`: samples also carry the other agents' boxes at each waypoint time
-    (`FutureBoxes`, for the open-loop collision rate; validation only).
+    (`FutureBoxes`, for the open-loop collision rate; validation only). `waypoints`: how
+    many future positions a label holds (`data.waypoints`: 4 = 2 s; nuScenes' protocol 6).
     """
 
     def __init__(
@@ -111,12 +124,14 @@ class SampleBuilder:
         with_targets: bool = True,
         future_boxes: bool = False,
         speed_dropout: float = 0.0,
+        waypoints: int = WAYPOINTS,
     ):
         if labels not in LABELS:
             raise ValueError(f"data.labels={labels!r}: expected one of {LABELS}")
         if not 0.0 <= speed_dropout <= 1.0:
             raise ValueError(f"data.speed_dropout={speed_dropout}: must be in [0, 1]")
         self.speed_dropout = speed_dropout
+        self.waypoints = waypoints
         self.labels, self.pad_history, self.with_targets = labels, pad_history, with_targets
         self.with_future_boxes = future_boxes
         self.clips = list(clips)
@@ -140,7 +155,7 @@ class SampleBuilder:
         clip, t = self.clips[key.clip], key.frame
         a = clip.anno(t)
         x, y, yaw = self.pose(clip, t)
-        hist = history_frames(t, WAYPOINTS, self.pad_history)
+        hist = history_frames(t, WAYPOINTS, self.pad_history, source_step(clip))
         past = np.array([self.pose(clip, f)[:2] for f in hist])
         try:
             acc_world = np.asarray(a["acceleration"], dtype=np.float64)[:2]
@@ -169,7 +184,7 @@ class SampleBuilder:
             sample["acceleration"] = np.zeros(2, np.float32)
             sample["past_waypoints"] = np.zeros_like(sample["past_waypoints"])
         if self.with_targets:
-            sample["waypoints"] = self._waypoints(clip, t, a, (x, y, yaw))  # [4, 2]
+            sample["waypoints"] = self._waypoints(clip, t, a, (x, y, yaw))  # [waypoints, 2]
         if self.with_targets and self.with_future_boxes:
             sample["future_boxes"] = self.future_boxes(clip, t, a, (x, y, yaw))
         if self.load_images:
@@ -197,13 +212,17 @@ class SampleBuilder:
     def future_boxes(self, clip: FrameSource, t: int, a: dict[str, Any],
                      pose: tuple[float, float, float]) -> FutureBoxes:
         """Every annotated agent but the ego (vehicles, walkers, static props) at t + 0.5 s
-        .. t + 2 s, as corners in the ego frame at t; the ego's size from its own box."""
+        .. t + waypoints x 0.5 s, as corners in the ego frame at t; the ego's size from its own
+        box, and its centre `meta["ego_box_offset"]` metres ahead of the pose (nuScenes' 0.5 m;
+        0 for clips without it)."""
+        step = source_step(clip)
+        offset = float((getattr(clip, "meta", None) or {}).get("ego_box_offset", 0.0))
         try:
             ego = a["bounding_boxes"][0]
             size = (2 * float(ego["extent"][0]), 2 * float(ego["extent"][1]))
             corners, kinds = [], []
-            for k in range(1, WAYPOINTS + 1):
-                fa = clip.anno(t + STEP * k)
+            for k in range(1, self.waypoints + 1):
+                fa = clip.anno(t + step * k)
                 boxes = [*fa["bounding_boxes"][1:], *(fa.get("static_props") or [])]
                 boxes = [b for b in boxes if b.get("class") not in NOT_OBSTACLES]
                 c = [box_corners(float(b["location"][0]), float(b["location"][1]), np.radians(float(b["rotation"][2])),
@@ -213,7 +232,7 @@ class SampleBuilder:
         except (KeyError, IndexError, TypeError) as e:
             raise ClipError(f"{clip.path}/anno around frame {t:05d}: bounding_boxes lack {e} "
                             "(the open-loop collision rate needs ego box first, location, rotation, extent)") from e
-        return FutureBoxes(tuple(corners), tuple(kinds), size)
+        return FutureBoxes(tuple(corners), tuple(kinds), size, offset)
 
     def _waypoints(self, clip: FrameSource, t: int, a: dict[str, Any], pose: tuple[float, float, float]) -> np.ndarray:
         if self.labels == "expert_plan":
@@ -222,9 +241,10 @@ class SampleBuilder:
                 raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: no 'expert_plan' (data.labels=expert_plan needs "
                                 "clips collected by this version: python -m deepsight.sim.collect)")
             wp = np.asarray(plan, dtype=np.float32)
-            if wp.shape != (WAYPOINTS, 2):
+            if wp.shape != (self.waypoints, 2):
                 raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: 'expert_plan' has shape {wp.shape}, "
-                                f"expected ({WAYPOINTS}, 2)")
+                                f"expected ({self.waypoints}, 2)")
             return wp
-        fut = np.array([self.pose(clip, t + STEP * k)[:2] for k in range(1, WAYPOINTS + 1)])
+        step = source_step(clip)
+        fut = np.array([self.pose(clip, t + step * k)[:2] for k in range(1, self.waypoints + 1)])
         return to_ego(fut, *pose).astype(np.float32)

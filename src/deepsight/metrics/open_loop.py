@@ -8,8 +8,9 @@ Collision rate: the ego box placed on each planned waypoint (heading along the p
 against the recorded boxes of the other agents at that future time, in the current ego
 frame. ST-P3/VAD: vehicles and pedestrians, the mean over the first 2N steps, steps where
 the ground-truth ego box itself collides left out. UniAD: vehicles only, the value at the
-step, over all samples. The ego box is the annotated ego's (Bench2Drive's boxes[0]),
-not nuScenes' 4.084 x 1.85 m.
+step, over all samples. The ego box is the annotated ego's (Bench2Drive's boxes[0]; a
+nuScenes scene's is the protocol's 4.084 x 1.85 m, its centre 0.5 m ahead of the pose:
+`FutureBoxes.ego_offset`).
 """
 
 from __future__ import annotations
@@ -57,22 +58,26 @@ def manoeuvre_masks(gt: np.ndarray, speed: np.ndarray, dt: float = 0.5) -> dict[
 class FutureBoxes:
     """The other agents at each future waypoint time of one sample, in its current ego
     frame: corners [K_t, 4, 2] and kinds [K_t] (VEHICLE / WALKER / OTHER) per step, and
-    the ego's own length and width."""
+    the ego's own length and width, and how far ahead of the waypoint the ego box's centre
+    lies (0: on it; nuScenes' protocol: 0.5 m)."""
 
     corners: tuple[np.ndarray, ...]
     kinds: tuple[np.ndarray, ...]
     ego_size: tuple[float, float]
+    ego_offset: float = 0.0
 
 
-def ego_boxes(traj: np.ndarray, length: float, width: float) -> list[np.ndarray]:
+def ego_boxes(traj: np.ndarray, length: float, width: float, offset: float = 0.0) -> list[np.ndarray]:
     """The ego box [4, 2] at each waypoint of traj [T, 2], heading along the segment that
-    reaches it (at rest: the previous heading; the start heads along +x)."""
+    reaches it (at rest: the previous heading; the start heads along +x), its centre
+    `offset` metres ahead of the waypoint along that heading."""
     out, prev, heading = [], np.zeros(2), 0.0
     for p in np.asarray(traj, dtype=np.float64):
         d = p - prev
         if np.hypot(*d) > 1e-3:
             heading = float(np.arctan2(d[1], d[0]))
-        out.append(box_corners(float(p[0]), float(p[1]), heading, length, width))
+        cx, cy = p[0] + offset * np.cos(heading), p[1] + offset * np.sin(heading)
+        out.append(box_corners(float(cx), float(cy), heading, length, width))
         prev = p
     return out
 
@@ -80,7 +85,7 @@ def ego_boxes(traj: np.ndarray, length: float, width: float) -> list[np.ndarray]
 def collision_steps(traj: np.ndarray, boxes: FutureBoxes, kinds: tuple[int, ...]) -> np.ndarray:
     """[T] bool: does the ego box on waypoint t overlap an agent of `kinds` at step t."""
     hits = []
-    for ego, corners, k in zip(ego_boxes(traj, *boxes.ego_size), boxes.corners, boxes.kinds, strict=True):
+    for ego, corners, k in zip(ego_boxes(traj, *boxes.ego_size, boxes.ego_offset), boxes.corners, boxes.kinds, strict=True):
         hits.append(any(rects_overlap(ego, c) for c, kind in zip(corners, k, strict=True) if int(kind) in kinds))
     return np.array(hits, dtype=bool)
 

@@ -5,8 +5,11 @@ samples (torchmetrics concatenates the "cat" states across processes) and summar
 with the functions of `deepsight.metrics.open_loop`, so one process and many give the same
 figures over the same samples. What it reports (keys without the `val/` prefix):
 
-- `l2_<t>` (UniAD: the error at t) and `l2_stp3_<t>` (ST-P3: the mean up to t), t = 0.5-2 s;
-  `l2_avg`, `l2_cv_avg` (constant velocity) and `l2_ratio_to_cv`;
+- `l2_<t>` (UniAD: the error at t) and `l2_stp3_<t>` (ST-P3: the mean up to t), t = 0.5 s
+  .. the last waypoint (2 s for 4 waypoints, 3 s for nuScenes' 6); `l2_avg`, `l2_cv_avg`
+  (constant velocity) and `l2_ratio_to_cv`; with a 3 s horizon also the published tables'
+  "Avg." (the mean of the 1, 2 and 3 s values): `l2_avg_3s`, `l2_stp3_avg_3s`,
+  `col_avg_3s`, `col_stp3_avg_3s`;
 - per manoeuvre (`turn`, `brake`: `manoeuvre_masks`): `<m>_samples`, `l2_<m>` and its ratio;
 - collision rates in both conventions when every sample carries its agents' boxes;
 - `decode_failures` and `samples`.
@@ -21,7 +24,13 @@ from torchmetrics.utilities import dim_zero_cat
 
 from deepsight.metrics.open_loop import l2_at, manoeuvre_masks, rates_from_flags
 
-HORIZONS = ("0.5s", "1s", "1.5s", "2s")  # the waypoints' times (0.5 s apart)
+HORIZONS = ("0.5s", "1s", "1.5s", "2s")  # the 4 waypoints' times (0.5 s apart)
+TABLE_HORIZONS = ("1s", "2s", "3s")  # nuScenes tables' columns; their "Avg." is the mean of these
+
+
+def horizons(waypoints: int, dt: float = 0.5) -> list[str]:
+    """The key suffix of each waypoint's time: 0.5s, 1s, .. (HORIZONS for 4 waypoints)."""
+    return [f"{k * dt:g}s" for k in range(1, waypoints + 1)]
 
 
 def _cat(state: list[torch.Tensor] | torch.Tensor) -> np.ndarray | None:
@@ -58,10 +67,10 @@ class OpenLoopValidation(Metric):
             self.flags.append(torch.as_tensor(np.asarray(flags, dtype=np.uint8), device=self.device))  # gloo: no bool
 
     def compute(self) -> dict[str, float]:
-        l2 = _cat(self.l2)  # [N, 4]: the error at 0.5, 1.0, 1.5, 2.0 s
+        l2 = _cat(self.l2)  # [N, T]: the error at 0.5, 1.0, .. T x 0.5 s
         cv = _cat(self.l2_cv)
         out: dict[str, float] = {}
-        for i, t in enumerate(HORIZONS):  # both nuScenes conventions (metrics.open_loop)
+        for i, t in enumerate(horizons(l2.shape[1], self.dt)):  # both nuScenes conventions (metrics.open_loop)
             out[f"l2_{t}"] = l2_at(l2, i + 1, "uniad")
             out[f"l2_stp3_{t}"] = l2_at(l2, i + 1, "stp3")
         out["l2_avg"] = float(l2.mean())
@@ -77,6 +86,9 @@ class OpenLoopValidation(Metric):
         flags = _cat(self.flags)  # None: no batch had boxes
         if flags is not None and float(self.unboxed) == 0:  # every sample has its agents' boxes
             out.update(rates_from_flags(flags.astype(bool), dt=self.dt))
+        for prefix in ("l2_", "l2_stp3_", "col_", "col_stp3_"):  # the tables' "Avg." where 3 s is reached
+            if all(f"{prefix}{t}" in out for t in TABLE_HORIZONS):
+                out[f"{prefix}avg_3s"] = float(np.mean([out[f"{prefix}{t}"] for t in TABLE_HORIZONS]))
         out["decode_failures"] = float(self.failures)
         out["samples"] = float(len(l2))
         return out

@@ -257,3 +257,11 @@ class DeepSightConfig:
 
 
 ConfigStore.instance().store(group="model", name="model_schema", node=schema_node(ModelConfig, exclude=("cot",)))
+
+
+def prompt_text(cfg: DeepSightConfig) -> str:
+    """`model.prompt` as the model reads it: its "4 waypoints" says the plan's real length
+    (`actions.waypoints`, e.g. 6 for nuScenes). With 4 it is the text as written, so every
+    4-waypoint run (and its golden tokens) is unchanged."""
+    n = cfg.actions.waypoints
+    return cfg.model.prompt if n == 4 else cfg.model.prompt.replace("4 waypoints", f"{n} waypoints")

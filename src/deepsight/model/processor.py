@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from transformers import PreTrainedTokenizerBase
 
 from deepsight.model.action_tokens import ActionTokenizer
-from deepsight.model.config import DeepSightConfig
+from deepsight.model.config import DeepSightConfig, prompt_text
 from deepsight.model.text import ego_text, ego_vector
 from deepsight.model.tokenizer import TokenIds
 from deepsight.model.world_objective import (
@@ -125,7 +125,8 @@ class DeepSightProcessor:
         self.world = world_objective(cfg.world)
         m = cfg.model
         self.tokens_per_image = (m.image_height // (PATCH * MERGE)) * (m.image_width // (PATCH * MERGE))
-        self._text = {s: self._encode(s) for s in (m.prompt, " cameras:", " history:")}
+        self.prompt = prompt_text(cfg)
+        self._text = {s: self._encode(s) for s in (self.prompt, " cameras:", " history:")}
         self._mean = torch.tensor(CLIP_MEAN).view(3, 1, 1)
         self._std = torch.tensor(CLIP_STD).view(3, 1, 1)
 
@@ -143,7 +144,7 @@ class DeepSightProcessor:
             seq.append((tokens, mm, kind, labelled))
 
         n_img = self._num_images(s, name)
-        add(self._text[m.prompt] + self._text[" cameras:"])
+        add(self._text[self.prompt] + self._text[" cameras:"])
         for i in range(n_img):
             if i == n_img - m.history_frames:
                 add(self._text[" history:"])

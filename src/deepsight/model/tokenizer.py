@@ -23,7 +23,7 @@ from transformers import AutoTokenizer, PreTrainedTokenizerBase, PreTrainedToken
 
 from deepsight.atomic import atomic_path
 from deepsight.model.action_tokens import ActionTokenizer
-from deepsight.model.config import DeepSightConfig
+from deepsight.model.config import DeepSightConfig, prompt_text
 from deepsight.model.text import tokenizer_corpus
 from deepsight.model.world_objective import world_objective
 
@@ -102,7 +102,7 @@ def build_tokenizer(cfg: DeepSightConfig, extra_texts: Sequence[str] = ()) -> Pr
     m = cfg.model
     if m.backbone == "qwen2_5_vl_3b" and m.pretrained:
         return qwen_tokenizer(m.pretrained, special_tokens(cfg))
-    return tiny_tokenizer(tokenizer_corpus(m.prompt, m.text_decimals, far=m.ego_far_route) + list(extra_texts),
+    return tiny_tokenizer(tokenizer_corpus(prompt_text(cfg), m.text_decimals, far=m.ego_far_route) + list(extra_texts),
                           m.tiny_vocab, special_tokens(cfg), m.tokenizer_cache)
 
 
