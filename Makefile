@@ -73,8 +73,9 @@ sweep-%: setup
 plan-%: setup
 	$(BIN)/python -m deepsight.sweep_plan --config-dir sweeps --config-name $* size=$(SIZE) $(ARGS)
 
-# latency last: its adaptive row reads the CoT rate of the main table's `full` on eval
-sweeps: $(addprefix sweep-,$(filter-out latency,$(TABLES))) sweep-latency
+# latency last: its adaptive row reads the CoT rate of the main table's `full` on eval;
+# nuscenes needs the nuScenes data (not collected here): `make sweep-nuscenes ARGS=...` by hand
+sweeps: $(addprefix sweep-,$(filter-out latency nuscenes,$(TABLES))) sweep-latency
 
 # Every table of reports/ (runs/<size>/reports for smoke) from the records that exist
 # (fast: nothing is trained or driven); a cell without records says why. The records

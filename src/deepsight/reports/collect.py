@@ -199,7 +199,7 @@ def collect_table(spec: TableSpec, runs: str | Path, expected: Expected | None =
         usable: list[tuple[int | None, Path, dict[str, Any]]] = []
         for seed, path in record_paths(spec, row, runs):
             if not path.is_file():
-                result.misses.append(Miss(row.id, seed, None, "not trained" if row.run else "not run",
+                result.misses.append(Miss(row.id, seed, None, row.needs or ("not trained" if row.run else "not run"),
                                           f"{path} does not exist"))
                 continue
             record, error = _read(path)

@@ -51,7 +51,8 @@ class Row:
     """One table row: a trained run (`run`, one record per seed), a deterministic
     reference agent (`reference`, one record), or a row of a benchmark (`bench`: the name
     of a row in the one record `runs/bench/<table>/results.json`; a column's source reads
-    it through `{bench}`)."""
+    it through `{bench}`). `needs`: what its runs need that a machine may lack (e.g. the
+    nuScenes data), the reason its cells give while it has no record."""
 
     id: str
     describe: dict[str, str]
@@ -59,6 +60,7 @@ class Row:
     reference: str | None = None
     bench: str | None = None
     paper: dict[str, float] = field(default_factory=dict)
+    needs: str | None = None
 
     @property
     def kind(self) -> str:
@@ -180,7 +182,7 @@ def _column(node: Any, where: str, path: Path) -> Column:
 
 def _row(node: Any, where: str, path: Path, describe: tuple[Describe, ...], columns: set[str]) -> Row:
     row_id = str(_need(node, "id", where, path))
-    _known(node, {"id", "run", "reference", "bench", "paper", *(d.key for d in describe)}, where, path)
+    _known(node, {"id", "run", "reference", "bench", "paper", "needs", *(d.key for d in describe)}, where, path)
     run, reference, bench = node.get("run"), node.get("reference"), node.get("bench")
     if sum(v is not None for v in (run, reference, bench)) != 1:
         raise ReportSpecError(f"{path}: {where} (id {row_id}) needs exactly one of run/reference/bench")
@@ -195,7 +197,8 @@ def _row(node: Any, where: str, path: Path, describe: tuple[Describe, ...], colu
             raise ReportSpecError(f"{path}: {where}.paper.{key} must be a number, got {value!r}")
     return Row(id=row_id, describe={d.key: str(_need(node, d.key, where, path)) for d in describe},
                run=None if run is None else str(run), reference=None if reference is None else str(reference),
-               bench=None if bench is None else str(bench), paper={k: float(v) for k, v in paper.items()})
+               bench=None if bench is None else str(bench), paper={k: float(v) for k, v in paper.items()},
+               needs=None if node.get("needs") is None else str(node["needs"]))
 
 
 def _claim(node: Any, where: str, path: Path, rows: set[str], columns: set[str]) -> Claim:
