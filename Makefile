@@ -74,7 +74,7 @@ plan-%: setup
 	$(BIN)/python -m deepsight.sweep_plan --config-dir sweeps --config-name $* size=$(SIZE) $(ARGS)
 
 # latency last: its adaptive row reads the CoT rate of the main table's `full` on eval;
-# nuscenes needs the nuScenes data (not collected here): `make sweep-nuscenes ARGS=...` by hand
+# nuscenes needs the nuScenes data (not collected here): `make sweep-nuscenes` by hand
 sweeps: $(addprefix sweep-,$(filter-out latency nuscenes,$(TABLES))) sweep-latency
 
 # Every table of reports/ (runs/<size>/reports for smoke) from the records that exist

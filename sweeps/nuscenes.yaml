@@ -1,17 +1,15 @@
 # The paper's nuScenes table (tab:nuscenes_results): open-loop planning on nuScenes, 6
 # waypoints over 3 s (conf/data/nuscenes.yaml, deepsight.data.nuscenes). Train only; the
 # figures are each run's final validation (results.json metrics). nuScenes is not on this
-# machine: the rows train with data.root=data/nuscenes (put or link the dataroot there, or
-# add data.root=... to train_overrides), into their own runs folder, because the
-# embedded-world runs already hold runs/train/baseline:
-#   make sweep-nuscenes ARGS="paths.runs=runs/nuscenes"
-#   python -m deepsight.reports --runs runs/nuscenes nuscenes
+# machine: the rows (conf/ablation/nuscenes_*.yaml, their own run names) train with
+# data.root=data/nuscenes (put or link the dataroot there):
+#   make sweep-nuscenes
 defaults:
   - sweep_job
   - _self_
 
 routes: []
-train_overrides: [data=nuscenes, data.root=data/nuscenes, actions.waypoints=6]
+train_overrides: [data.root=data/nuscenes]
 
 table:
   name: nuscenes
@@ -34,12 +32,12 @@ table:
     - {key: uc3, label: "Col. 3s (UniAD)", source: ["metrics", "val/col_3s"], digits: 4, higher_better: false}
     - {key: fail, label: "Parse failures", source: ["metrics", "val/decode_failures"], digits: 0, higher_better: false}
   rows:
-    - {id: vlm, method: "Qwen2.5-VL (no WM, no CoT)", run: baseline, paper: {},
+    - {id: vlm, method: "Qwen2.5-VL (no WM, no CoT)", run: nuscenes_vlm, paper: {},
        needs: "no nuScenes runs (needs data=nuscenes data.root=...)"}
-    - {id: fsdrive, method: "FSDrive* (VAE codes, five frames)", run: vae_five,
+    - {id: fsdrive, method: "FSDrive* (VAE codes, five frames)", run: nuscenes_fsdrive,
        needs: "no nuScenes runs (world targets on nuScenes' 2 Hz keyframes not implemented)",
        paper: {l1: 0.27, l2: 0.33, l3: 0.56, lavg: 0.35, c1: 0.0007, c2: 0.0010, c3: 0.0024, cavg: 0.0014}}
-    - {id: full, method: DeepSight, run: full,
+    - {id: full, method: DeepSight, run: nuscenes_full,
        needs: "no nuScenes runs (world targets on nuScenes' 2 Hz keyframes not implemented)",
        paper: {l1: 0.16, l2: 0.31, l3: 0.52, lavg: 0.33, c1: 0.0002, c2: 0.0007, c3: 0.0027, cavg: 0.0012}}
   claims:

@@ -103,15 +103,15 @@ def test_waypoint_counts_must_agree_before_training(tmp_path):
 
 
 def test_data_nuscenes_trains_and_records_the_3_s_metrics(tmp_path):
-    """`python -m deepsight.train +ablation=baseline data=nuscenes data.root=<tmp>
-    actions.waypoints=6` at size=smoke (world=none, cot=off)."""
+    """`python -m deepsight.train +ablation=nuscenes_vlm data.root=<tmp>` (the table's plain
+    VLM row: data=nuscenes, 6 waypoints, world=none, cot=off) at size=smoke."""
     from deepsight.model.config import prompt_text
     from deepsight.train import train
     from tests.test_train import compose_train
 
     write_nuscenes(tmp_path / "nuscenes")
-    cfg = compose_train(["+ablation=baseline", "size=smoke", "data=nuscenes", f"data.root={tmp_path / 'nuscenes'}",
-                         "data.stride=1", "actions.waypoints=6", f"paths.cache={tmp_path / 'cache'}",
+    cfg = compose_train(["+ablation=nuscenes_vlm", "size=smoke", f"data.root={tmp_path / 'nuscenes'}",
+                         "data.stride=1", f"paths.cache={tmp_path / 'cache'}",
                          f"paths.runs={tmp_path}", "logger=csv", "threads=1"])
     rec = train(cfg, run_dir=tmp_path / "run")
     assert rec["status"] == "finished" and rec["global_step"] == 4
@@ -127,3 +127,16 @@ def test_data_nuscenes_trains_and_records_the_3_s_metrics(tmp_path):
 
     assert "plan 6 waypoints" in prompt_text(DeepSightConfig.from_dict({"actions": {"waypoints": 6}}))
     assert "plan 4 waypoints" in prompt_text(DeepSightConfig.from_dict({}))
+
+
+@pytest.mark.parametrize("row", ["nuscenes_fsdrive", "nuscenes_full"])
+def test_world_model_rows_stop_before_training_naming_why(tmp_path, row):
+    from deepsight.config import ConfigError
+    from deepsight.prepare import prepare
+    from tests.test_train import compose_train
+
+    write_nuscenes(tmp_path)
+    cfg = compose_train([f"+ablation={row}", "size=smoke", f"data.root={tmp_path}", f"paths.cache={tmp_path / 'c'}"])
+    assert cfg.name == row and cfg.actions.waypoints == 6 and cfg.data.format == "nuscenes"
+    with pytest.raises(ConfigError, match="nuScenes keyframes are 2 Hz"):
+        prepare(cfg, progress=False)

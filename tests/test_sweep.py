@@ -254,7 +254,9 @@ def test_every_table_at_smoke_size_end_to_end(tmp_path):
     train once, and `make reports SIZE=smoke` writes every table (~3 min)."""
     env = {**os.environ, "DEEPSIGHT_ROOT": str(tmp_path), "WANDB_MODE": "disabled"}
     tables = sorted(f.stem for f in (ROOT / "sweeps").glob("*.yaml"))
-    order = [t for t in tables if t != "latency"] + ["latency"]  # latency reads full's eval CoT rate
+    # latency reads full's eval CoT rate; nuscenes needs the nuScenes data, which no test has
+    # (its table is still written below, every cell saying why it is empty)
+    order = [t for t in tables if t not in ("latency", "nuscenes")] + ["latency"]
     for table in order:
         done = subprocess.run([sys.executable, "-m", "deepsight.sweep", "-m", "--config-dir", str(ROOT / "sweeps"),
                                "--config-name", table, "size=smoke"], capture_output=True, text=True, timeout=600,

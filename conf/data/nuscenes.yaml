@@ -1,5 +1,5 @@
 # nuScenes open-loop planning (the paper's tab:nuscenes_results protocol):
-#   python -m deepsight.train +ablation=baseline data=nuscenes data.root=/path/to/nuscenes actions.waypoints=6
+#   python -m deepsight.train +ablation=nuscenes_vlm data.root=/path/to/nuscenes   (data=nuscenes, 6 waypoints)
 # Read from the devkit's JSON tables under <root>/<version>/ and the keyframe JPEGs under
 # <root>/samples/CAM_*/, without nuscenes-devkit (deepsight.data.nuscenes; docs/data_format.md,
 # "nuScenes (open loop)"): each scene is a clip of its 2 Hz keyframes, nuScenes' right-handed
@@ -7,7 +7,7 @@
 # lateral offset (the benchmark's convention), the protocol's ego box (4.084 x 1.85 m, 0.5 m
 # ahead). 6 waypoints over 3 s: actions.waypoints=6 must be given too (checked before training).
 # Validation logs L2 and collision rates at 1, 2, 3 s in both conventions (ST-P3/VAD, UniAD).
-# World targets are not available yet (they assume 10 Hz frames): world=none (+ablation=baseline).
+# World targets are not available yet (they assume 10 Hz frames): world=none (+ablation=nuscenes_vlm).
 defaults:
   - embedded
   - _self_
