@@ -247,6 +247,7 @@ def test_size_paper_names_each_local_path_it_needs():
     assert (cfg["model"]["pretrained"], cfg["world"]["encoder"]["pretrained"], cfg["data"]["clips"]) == tuple(given.values())
 
 
+@pytest.mark.timeout(1500)  # ~3.5 min alone here; the suite's 600 s cap failed it on a loaded 2-core machine
 def test_every_table_at_smoke_size_end_to_end(tmp_path):
     """size=smoke: each sweeps/<table>.yaml runs as `make sweeps SIZE=smoke` runs it (sim ->
     two collected clips -> CoT, targets, caches -> tiny trainings -> two-route drives and the
