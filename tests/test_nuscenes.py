@@ -140,3 +140,14 @@ def test_world_model_rows_stop_before_training_naming_why(tmp_path, row):
     assert cfg.name == row and cfg.actions.waypoints == 6 and cfg.data.format == "nuscenes"
     with pytest.raises(ConfigError, match="nuScenes keyframes are 2 Hz"):
         prepare(cfg, progress=False)
+
+
+def test_vision_cache_keys_a_scene_on_its_own_records(tmp_path):
+    """A nuScenes scene has no folder of its own: its cached features key on its records,
+    so two scenes (or one changed scene) never share a cache version."""
+    from deepsight.data.vision_cache import clip_version
+
+    write_nuscenes(tmp_path)
+    scenes = find_clips(tmp_path / "v1.0-mini", fmt="nuscenes").clips
+    versions = [clip_version(s) for s in scenes]
+    assert versions == [s.fingerprint()[:12] for s in scenes] and len(set(versions)) == len(scenes)

@@ -28,6 +28,14 @@ from deepsight.data.samples import SampleKey
 log = logging.getLogger(__name__)
 
 
+def clip_version(clip: Clip) -> str:
+    """12 hex digits of what a clip's cached features depend on: its folder's files, or for
+    a source without a clip folder of its own (a nuScenes scene: its records in the shared
+    tables) the source's own fingerprint, so changed data is never served stale features."""
+    own = getattr(clip, "fingerprint", None)
+    return (own() if callable(own) else clip_fingerprint(clip.path))[:12]
+
+
 class VisionModel(Protocol):
     """What the cache uses of a model (`deepsight.model.DeepSightModel` is one); typed
     here so that the data layer never imports the model."""
@@ -163,14 +171,14 @@ class VisionFeatureCache:
         """This clip version (its files) + the camera order + the (camera, frame) pairs held."""
         cams = hashlib.sha1(repr(self._camera_names()).encode()).hexdigest()[:6]
         held_h = hashlib.sha1(repr(sorted(held, key=lambda x: (x[1], x[0]))).encode()).hexdigest()[:6]
-        return f"{clip_fingerprint(clip.path)[:12]}{cams}{held_h}"
+        return f"{clip_version(clip)}{cams}{held_h}"
 
     def _load(self, clip: Clip) -> dict[str, torch.Tensor] | None:
         """The clip's cached entry for this version of its files and this camera order,
         whichever frames it holds (None: nothing cached). An entry is used only when its
         name is the fingerprint of what it holds; entries written before entries could grow
         (fingerprint: the camera order and the frames asked for then) are read too."""
-        version = clip_fingerprint(clip.path)[:12]
+        version = clip_version(clip)
         for p in sorted(self.store.dir.glob(f"{clip.name}-{version}*.pt")):
             fp = p.name[len(clip.name) + 1:-3]
             data = self.store.load(clip.name, fp)
