@@ -131,3 +131,47 @@ def test_encode_rejects_bad_waypoints():
         grid().encode(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="finite"):
         grid().encode(np.array([[np.nan, 0.0]] * 4))
+
+
+def _probs(at: ActionTokenizer, mass: dict[int, float]) -> np.ndarray:
+    p = np.full(at.size, 1e-12)
+    for k, v in mass.items():
+        p[k] = v
+    return p / p.sum()
+
+
+def test_refine_grid_is_the_local_probability_weighted_mean():
+    at = grid()
+    centre = at.encode(np.array([[10.0, 0.0]] * 4)).ids  # the cell of (10.25, 0) four times
+    k = centre[0] - FIRST
+    right, far_left = k + 1, k - 10  # 0.5 m to the right; 5 m to the left (outside a radius-2 window)
+    probs = [_probs(at, {k: 0.6, right: 0.4})] * 2 + [_probs(at, {k: 0.5, far_left: 0.5})] * 2
+    assert np.array_equal(at.refine(centre, probs, 0), at.cell_centres(centre))
+    out = at.refine(centre, probs, 2)
+    assert np.allclose(out[:2], [[10.25, 0.2]] * 2, atol=1e-6)  # 0.6 * 0 + 0.4 * 0.5
+    assert np.allclose(out[2:], [[10.25, 0.0]] * 2, atol=1e-6)  # the far mode is not averaged in
+    at_edge = at.encode(np.array([[-3.9, -20.2]] * 4)).ids  # a corner cell: the window is clipped
+    assert np.allclose(at.refine(at_edge, [_probs(at, {at_edge[0] - FIRST: 1.0})] * 4, 2), [[-3.75, -20.0]] * 4)
+    with pytest.raises(ValueError, match="radius"):
+        at.refine(centre, probs, -1)
+    with pytest.raises(ValueError, match="probability vectors"):
+        at.refine(centre, probs[:2], 1)
+
+
+def test_refine_pixel_offset_stays_on_each_tokens_axis():
+    at = offsets()
+    ids = at.encode(np.array([[2.0, 0.0]] * 4)).ids  # x: +8 steps, y: 0
+    kx, ky = ids[0] - FIRST, ids[1] - FIRST
+    px = _probs(at, {kx: 0.5, kx + 1: 0.5})  # halfway to x = 2.25
+    py = _probs(at, {ky: 0.75, ky - 1: 0.25, kx + 2: 0.9})  # an x token's mass never moves a y offset
+    out = at.refine(ids, [px, py] * 4, 1)
+    assert np.allclose(out, [[2.125, -0.0625]] * 4, atol=1e-6)
+
+
+def test_refine_far_first_returns_time_order():
+    at = grid(order="far_first")
+    wp = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]])
+    ids = at.encode(wp).ids
+    probs = [_probs(at, {t - FIRST: 1.0}) for t in ids]
+    assert np.allclose(at.refine(ids, probs, 1), at.cell_centres(ids))
+    assert at.refine(ids, probs, 1)[0, 0] < at.refine(ids, probs, 1)[-1, 0]

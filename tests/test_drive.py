@@ -21,6 +21,7 @@ from deepsight.data.vision_cache import VisionFeatureCache
 from deepsight.drive import DeepSightAgent, LiveFrames, LiveVision
 from deepsight.evaluate import evaluate_agent, predictions_path, trace_path
 from deepsight.lit_module import DeepSightLitModule
+from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import RunError, load_run
 from deepsight.sim.agents import ExpertAgent, resample
 from deepsight.sim.routes import RouteSpec
@@ -160,6 +161,26 @@ def test_agent_cot_can_be_forced_closed_or_open(trained, tmp_path):
     assert fired == {"never": [False, False], "always": [True, True]}
     with pytest.raises(ValueError, match="agent.cot='sometimes'"):
         DeepSightAgent(run=str(trained), cot="sometimes")
+
+
+def test_agent_subcell_reaches_the_model_and_is_checked(trained, tmp_path, monkeypatch):
+    """+agent.subcell=R is handed to every replan's predict (refine itself: test_action_tokens,
+    test_model_generate); a negative or fractional radius is refused, naming the key."""
+    seen = []
+    original = DeepSightModel.predict
+
+    def spy(self, *args, **kw):
+        seen.append(kw.get("subcell"))
+        return original(self, *args, **kw)
+
+    monkeypatch.setattr(DeepSightModel, "predict", spy)
+    with one_thread():
+        evaluate_agent(partial(DeepSightAgent, run=str(trained), subcell=2), [ROUTE], tmp_path / "s",
+                       workers=1, max_steps=10, progress=False)
+    assert seen == [2, 2]
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match=f"agent.subcell={bad}"):
+            DeepSightAgent(run=str(trained), subcell=bad)
 
 
 def test_evaluate_cli_drives_a_run_and_writes_videos(trained, tmp_path):

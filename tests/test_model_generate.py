@@ -141,3 +141,16 @@ def test_kv_cache_decoding_matches_a_full_forward(tmp_path):
             h = model._llm(x, model._positions(seq, types[None], one.image_grid_thw, full), full).last_hidden_state
         assert len(stepped) >= 6 + 2 + 4
         assert torch.allclose(torch.stack(stepped), h[0, n:], atol=1e-4)
+
+
+def test_subcell_decoding_keeps_the_tokens_and_moves_points_within_the_window(tmp_path):
+    model = tiny_model(tmp_path, world="none").eval()
+    push(model, {model.ids.cot_none: 40.0, model.ids.traj_end: 60.0})
+    batch = batch_of(model, n=2)
+    plain, sub = model.predict(batch), model.predict(batch, subcell=1)
+    cell = model.actions.cfg.cell
+    for p, s in zip(plain, sub, strict=True):
+        assert s.ok and s.tokens == p.tokens  # the greedy tokens (the decisions) are the same
+        assert np.abs(s.waypoints - p.waypoints).max() <= cell + 1e-6  # within one cell of the centres
+        assert not np.allclose(s.waypoints, p.waypoints)  # random weights: mass on the neighbours
+    assert np.array_equal(model.predict(batch, subcell=0)[0].waypoints, plain[0].waypoints)

@@ -10,3 +10,6 @@ constrained: true   # grammar-constrained greedy decoding
 # +agent.cot=never|always forces the run's CoT span closed / open at every replan (default
 # adaptive: the run decides), to see what its reasoning does to the plan; absent here so
 # that evaluations without it keep their identity
+# +agent.subcell=R reads each waypoint as the probability-weighted mean of the cells within
+# R cells of the greedy token (ActionTokenizer.refine) instead of the cell centre: the grid's
+# 0.5 m cells otherwise round a small lateral correction to 0; absent (0) for the same reason

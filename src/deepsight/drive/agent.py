@@ -13,6 +13,10 @@ along time from the replan (0.5 .. 2.0 s after *now*, extrapolated past its end 
 last segment's velocity) and expressed in the current ego frame: as the expert does, the
 follower always gets positions 0.5 s apart starting at the ego.
 
+`subcell` > 0 reads each waypoint as the local probability-weighted mean of the cells
+around the greedy token (`ActionTokenizer.refine`): the tokens, and so the decisions, are
+the greedy ones; only the points get finer than the 0.5 m grid.
+
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted
 and reported with its reason. `finish()` returns the route's per-replan log
@@ -50,7 +54,7 @@ class DeepSightAgent:
     name = "deepsight"
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
-                 threads: int | None = 1, constrained: bool = True, cot: str = "adaptive"):
+                 threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -58,6 +62,9 @@ class DeepSightAgent:
         if cot not in COT_MODES:
             raise ValueError(f"agent.cot={cot!r}: must be one of {sorted(COT_MODES)}")
         self.force_cot = COT_MODES[cot]
+        if int(subcell) != subcell or subcell < 0:
+            raise ValueError(f"agent.subcell={subcell!r}: must be a whole number of cells >= 0 (0 = cell centres)")
+        self.subcell = int(subcell)
         if threads:
             torch.set_num_threads(int(threads))
         self.loaded = load_run(run, checkpoint)
@@ -96,7 +103,8 @@ class DeepSightAgent:
         batch = self.processor([sample], targets=False)
         t1 = time.perf_counter()
         timing: dict[str, float] = {}
-        pred = self.model.predict(batch, constrained=self.constrained, timing=timing, force_cot=self.force_cot)[0]
+        pred = self.model.predict(batch, constrained=self.constrained, timing=timing, force_cot=self.force_cot,
+                                  subcell=self.subcell)[0]
         t2 = time.perf_counter()
         parts = {"inputs": t1 - t0, **timing, "total": t2 - t0}
         for k, v in parts.items():

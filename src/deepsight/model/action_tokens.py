@@ -165,6 +165,40 @@ class ActionTokenizer:
         self.counts["decoded"] += 1
         return DecodeResult(self.cell_centres(ids[: self.tokens_per_trajectory]).astype(np.float32), True, None)
 
+    def refine(self, ids: Sequence[int], probs: Sequence[np.ndarray], radius: int) -> np.ndarray:
+        """Sub-cell waypoints [N, 2] (time order) of a well-formed span: each token's point is
+        the mean of the points within `radius` cells (grid: a (2r+1)^2 window; pixel_offset:
+        +-r steps on its axis) around the chosen one, weighed by the model's probabilities
+        there (`probs[i]`: [size], the softmax over the action block at span position i).
+        Cell centres alone quantize a plan to `cell` metres: a 0.2 m lateral correction reads
+        as 0. The window keeps the mean local, so a two-way choice (pass left or right, stop
+        or go) is not averaged into a plan between the two. radius 0 = `cell_centres`."""
+        if radius < 0:
+            raise ValueError(f"radius={radius}: must be >= 0 (cells)")
+        ids = [int(t) for t in ids[: self.tokens_per_trajectory]]
+        if radius == 0:
+            return self.cell_centres(ids)
+        if len(probs) < len(ids) or any(np.shape(p) != (self.size,) for p in probs[: len(ids)]):
+            raise ValueError(f"refine needs {len(ids)} probability vectors of size {self.size}")
+        xy = self.coordinates()
+        c, pts = self.cfg, []
+        for i, t in enumerate(ids):
+            k, p = t - self.first_id, np.asarray(probs[i], dtype=np.float64)
+            if c.scheme == "grid":
+                ix, iy = divmod(k, self.ny)
+                gx = np.arange(max(ix - radius, 0), min(ix + radius, self.nx - 1) + 1)
+                gy = np.arange(max(iy - radius, 0), min(iy + radius, self.ny - 1) + 1)
+                win = (gx[:, None] * self.ny + gy[None, :]).ravel()
+                w = p[win]
+                pts.append((w[:, None] * xy[win]).sum(0) / w.sum() if w.sum() > 0 else xy[k])
+            else:  # one axis per token: the offset in metres, on its own axis block
+                n, lo = c.offset_values, (k // c.offset_values) * c.offset_values
+                win = np.arange(max(k - radius, lo), min(k + radius, lo + n - 1) + 1)
+                w = p[win]
+                pts.append((w * xy[win, 1]).sum() / w.sum() if w.sum() > 0 else xy[k, 1])
+        out = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+        return out[::-1].copy() if c.order == "far_first" else out
+
     def fail(self, speed: float, reason: str) -> DecodeResult:
         """A counted failure: the constant-velocity rollout at `speed`, straight ahead."""
         self.counts["decode_failed"] += 1

@@ -488,13 +488,16 @@ class DeepSightModel(nn.Module):
     @torch.no_grad()
     def predict(self, batch: ModelBatch, constrained: bool = True,
                 image_embeds: torch.Tensor | None = None, timing: dict[str, float] | None = None,
-                force_cot: bool | None = None) -> list[Prediction]:
+                force_cot: bool | None = None, subcell: int = 0) -> list[Prediction]:
         """Prefill each sample's prompt once, read the world features at the queries, then
         decode greedily with the KV cache: codes (codes mode), the CoT or its placeholder
         (cot on), the action tokens and the end token. Works on training batches (their
         targets are ignored) and on processor(samples, targets=False) batches. `timing`,
         when given, receives the seconds spent in prefill (vision tower included when the
-        batch has pixels) and decode, and the decode steps. `force_cot`: see `_grammar`."""
+        batch has pixels) and decode, and the decode steps. `force_cot`: see `_grammar`.
+        `subcell` > 0: each waypoint is the probability-weighted mean of the cells within
+        that many cells of the greedy token (`ActionTokenizer.refine`); the tokens fed back
+        stay the greedy ones, so the plan's decisions are unchanged."""
         B = batch.batch_size
         t0 = time.perf_counter()
         d = self._prefill(batch, image_embeds)
@@ -505,6 +508,8 @@ class DeepSightModel(nn.Module):
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
         tokens: list[list[int]] = [[] for _ in range(B)]
+        action_probs: list[list[np.ndarray]] = [[] for _ in range(B)]
+        a0, na = self.ids.action_first, self.ids.action_count
         while True:
             logits = self.vlm.lm_head(d.hidden[:, -1]).float()  # [B, V]
             step = torch.full((B,), self.ids.pad, dtype=torch.long, device=logits.device)
@@ -516,6 +521,8 @@ class DeepSightModel(nn.Module):
                 else:
                     lb = logits[b] if req.allowed is None else logits[b].masked_fill(~req.allowed, float("-inf"))
                     t = int(lb.argmax())
+                    if subcell and self.actions.is_action(t):
+                        action_probs[b].append(torch.softmax(lb, -1)[a0: a0 + na].cpu().numpy())
                 step[b] = t
                 tokens[b].append(t)
                 try:
@@ -543,16 +550,20 @@ class DeepSightModel(nn.Module):
             steps += 1
         if timing is not None:
             timing.update(prefill=t1 - t0, decode=time.perf_counter() - t1, decode_steps=float(steps))
-        return [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b])
+        return [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b],
+                             action_probs[b] if subcell else None, subcell)
                 for b in range(B)]
 
-    def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None) -> Prediction:
+    def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None,
+                action_probs: list[np.ndarray] | None = None, subcell: int = 0) -> Prediction:
         """Parsed spans -> Prediction; any malformed span is a failure with the fallback."""
         ids = self.ids
         codes, world_error = self.world.finish(ids, p.codes)
         error = p.error or world_error
         # a broken codes/CoT span fails the whole generation, like a broken trajectory
         dec = self.actions.fail(speed, error) if error else self.actions.decode(p.traj, speed, ids.vocab_size)
+        if dec.ok and subcell:
+            dec.waypoints = self.actions.refine(p.traj, action_probs, subcell).astype(np.float32)
         cot = self.tokenizer.decode(p.cot) if p.cot is not None else None
         return Prediction(dec.waypoints, dec.ok, dec.reason, cot, None if world is None else world.float().cpu(),
                           codes, tokens, p.cot_truncated)
