@@ -562,8 +562,9 @@ class DeepSightModel(nn.Module):
         error = p.error or world_error
         # a broken codes/CoT span fails the whole generation, like a broken trajectory
         dec = self.actions.fail(speed, error) if error else self.actions.decode(p.traj, speed, ids.vocab_size)
-        if dec.ok and subcell:
-            dec.waypoints = self.actions.refine(p.traj, action_probs, subcell).astype(np.float32)
+        if dec.ok and subcell:  # the span's own tokens are the last action tokens chosen
+            probs = (action_probs or [])[-self.actions.tokens_per_trajectory:]
+            dec.waypoints = self.actions.refine(p.traj, probs, subcell).astype(np.float32)
         cot = self.tokenizer.decode(p.cot) if p.cot is not None else None
         return Prediction(dec.waypoints, dec.ok, dec.reason, cot, None if world is None else world.float().cpu(),
                           codes, tokens, p.cot_truncated)
