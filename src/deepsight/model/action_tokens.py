@@ -180,8 +180,9 @@ class ActionTokenizer:
             return self.cell_centres(ids)
         if len(probs) < len(ids) or any(np.shape(p) != (self.size,) for p in probs[: len(ids)]):
             raise ValueError(f"refine needs {len(ids)} probability vectors of size {self.size}")
-        xy = self.coordinates()
-        c, pts = self.cfg, []
+        if getattr(self, "_xy", None) is None:  # built once: refine runs at every replan
+            self._xy = self.coordinates()
+        xy, c, pts = self._xy, self.cfg, []
         for i, t in enumerate(ids):
             k, p = t - self.first_id, np.asarray(probs[i], dtype=np.float64)
             if c.scheme == "grid":
