@@ -1,15 +1,17 @@
 # The paper's nuScenes table (tab:nuscenes_results): open-loop planning on nuScenes, 6
 # waypoints over 3 s (conf/data/nuscenes.yaml, deepsight.data.nuscenes). Train only; the
 # figures are each run's final validation (results.json metrics). nuScenes is not on this
-# machine: the rows (conf/ablation/nuscenes_*.yaml, their own run names) train with
-# data.root=data/nuscenes (put or link the dataroot there):
+# machine: the rows (conf/ablation/nuscenes_*.yaml, their own run names) train on
+# v1.0-trainval's official split (data.split=trainval: the devkit's 700 train scenes, every
+# sample of its 150 val scenes scored) under data.root=data/nuscenes (put or link the
+# dataroot there):
 #   make sweep-nuscenes
 defaults:
   - sweep_job
   - _self_
 
 routes: []
-train_overrides: [data.root=data/nuscenes]
+train_overrides: [data.root=data/nuscenes, data.version=v1.0-trainval, data.split=trainval, data.max_val_samples=null]
 
 table:
   name: nuscenes
@@ -55,9 +57,9 @@ table:
     direction); the target point is a fixed point per command. The paper's other rows (VAD
     0.41/0.70/1.05/0.72 m, 0.07/0.18/0.43/0.23 %; LAW 0.26/0.57/1.01/0.61 m,
     0.14/0.21/0.54/0.30 %; World4Drive 0.23/0.47/0.81/0.50 m, 0.02/0.12/0.33/0.16 %) are
-    published methods, not run here. The validation scenes are the workbench's own split
-    of the scenes read (data.val_fraction), not nuScenes' official val split, unless the
-    scenes are chosen with data.split / data.split_file. The world-model rows need world
+    published methods, not run here. The validation scenes are nuScenes' official val split
+    (data.split=trainval: 150 scenes, every sample; the devkit's lists in
+    deepsight.data.nuscenes_splits), the training scenes its 700 train scenes. The world-model rows need world
     targets at 2 Hz, which are not implemented: their training stops before it starts.
 
 hydra:

@@ -91,6 +91,52 @@ def test_the_mini_split_names_its_absent_scenes(scenes):
     assert set(SPLITS["mini_train"]) & set(SPLITS["mini_val"]) == set()
 
 
+def test_the_devkit_splits_are_the_official_lists():
+    """nuscenes-devkit 1.2.0's splits.py: 700 train and 150 val scenes of v1.0-trainval,
+    disjoint; mini_val inside val and, as in the devkit, two mini_train scenes in val too."""
+    train, val = SPLITS["train"], SPLITS["val"]
+    assert (len(train), len(set(train)), len(val), len(set(val))) == (700, 700, 150, 150)
+    assert set(train) & set(val) == set()
+    assert all(len(n) == 10 and n.startswith("scene-") and n[6:].isdigit() for n in (*train, *val))
+    assert set(SPLITS["mini_val"]) <= set(val)
+    assert set(SPLITS["mini_train"]) - set(train) == set(SPLITS["mini_train"]) & set(val) == {"scene-0553", "scene-0796"}
+    assert {"scene-0001", "scene-1110"} <= set(train) and {"scene-0003", "scene-1073"} <= set(val)
+
+
+def test_a_protocol_split_fixes_the_validation_scenes():
+    """data.split=mini reads both mini lists and marks the mini_val scenes as validation;
+    split_clips then follows those roles whatever data.val_fraction says."""
+    from pathlib import Path
+
+    from deepsight.data.clips import Clip, ClipScan
+    from deepsight.data.datamodule import split_clips
+
+    names = sorted([*SPLITS["mini_train"], *SPLITS["mini_val"], "scene-0001"])
+    scan = select_split(ClipScan([Clip(Path("v1.0-mini") / n, 40) for n in names], []), "mini")
+    clips = scan.clips
+    assert [c.name for c in clips] == sorted([*SPLITS["mini_train"], *SPLITS["mini_val"]])  # scene-0001: not listed
+    for fraction in (0.0, 0.15, 0.9):
+        train, val = split_clips(clips, fraction)
+        assert [clips[i].name for i in val] == ["scene-0103", "scene-0916"]
+        assert sorted(clips[i].name for i in train) == sorted(SPLITS["mini_train"])
+    clips[0].meta["split"] = "test"
+    with pytest.raises(ValueError, match=r"'test'.*scene-0061"):
+        split_clips(clips, 0.15)
+    with pytest.raises(ClipError, match=r"data.split=trainval: 849 of its 850 scenes are not in .* and 839 more"):
+        select_split(ClipScan([Clip(Path("v") / "scene-0001", 40)], []), "trainval")
+
+
+def test_data_split_names_the_lists_it_accepts(tmp_path):
+    from deepsight.config import ConfigError
+    from deepsight.prepare import prepare
+    from tests.test_train import compose_train
+
+    write_nuscenes(tmp_path)
+    cfg = compose_train(["+ablation=nuscenes_vlm", "size=smoke", f"data.root={tmp_path}", "data.split=official"])
+    with pytest.raises(ConfigError, match=r"data.split='official'.*'trainval', 'mini'"):
+        prepare(cfg)
+
+
 def test_waypoint_counts_must_agree_before_training(tmp_path):
     from deepsight.config import ConfigError
     from deepsight.prepare import prepare

@@ -16,8 +16,9 @@ root: ${required:'data.root=/path/to/nuscenes (the dataroot holding v1.0-mini/ a
 version: v1.0-mini
 clips: ${.root}/${.version}  # the version's tables folder: its scenes are the clips
 format: nuscenes
-# null: every scene of the version; mini_train | mini_val: the devkit's v1.0-mini split;
-# v1.0-trainval's train / val: data.split_file=<a file of scene names, one a line>
+# null: every scene of the version (validation: val_fraction of them); the devkit's lists
+# train | val | mini_train | mini_val; or a protocol pair whose second list is validation:
+# trainval (v1.0-trainval's 700 / 150 scenes, the planning benchmark) | mini (v1.0-mini's 8 / 2)
 split: null
 waypoints: 6
 stride: 1  # every keyframe (they are 0.5 s apart already)

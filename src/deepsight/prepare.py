@@ -95,7 +95,7 @@ def load_clips(data: DataConfig, require: bool = False, cache: Path | None = Non
                  split.listed - len(split.missing), split.listed, split.unlisted)
         stats["split"] = {"split_file": split.split_file, "listed": split.listed, "missing": split.missing,
                           "unlisted": split.unlisted}
-    if data.format == "nuscenes" and data.split:  # the devkit's named scene list (mini_train / mini_val)
+    if data.format == "nuscenes" and data.split:  # the devkit's named scene lists (data.split)
         from deepsight.data.nuscenes import select_split
 
         scan = select_split(scan, data.split)

@@ -42,8 +42,10 @@ class DataConfig:
     skip_missing_clips: bool = False
     # nuScenes (data.format=nuscenes, conf/data/nuscenes.yaml): the dataroot holding
     # <version>/*.json and samples/CAM_*/ (`clips` is then <root>/<version>), and the scenes
-    # to use: mini_train | mini_val (the devkit's v1.0-mini split; null: every scene of the
-    # version; for train/val of v1.0-trainval, a split_file of scene names)
+    # to use: the devkit's lists train | val | mini_train | mini_val, or a protocol pair
+    # whose second list is the validation set, trainval (v1.0-trainval's 700 / 150: the
+    # planning benchmark) | mini (v1.0-mini's 8 / 2); null: every scene of the version,
+    # validation by val_fraction (deepsight.data.nuscenes_splits)
     root: str | None = None
     version: str = "v1.0-mini"
     split: str | None = None
@@ -90,7 +92,9 @@ class DataConfig:
     # always see them. 0 = off
     speed_dropout: float = 0.0
     val_fraction: float = 0.15  # of clips, stratified by scenario type
-    max_val_samples: int = 192
+    # validation samples, evenly spaced over the val clips (null: every one, as a
+    # benchmark's protocol scores its whole val split)
+    max_val_samples: int | None = 192
     batch_size: int = 8
     num_workers: int = 0
     # When `clips` holds no clip, each collection here is run first (python -m
@@ -117,11 +121,11 @@ class DataConfig:
         if cfg.split is not None and cfg.format != "nuscenes":
             raise ConfigError(f"data.split={cfg.split!r}: only for data.format=nuscenes (elsewhere data.split_file)")
         if cfg.format == "nuscenes":
-            from deepsight.data.nuscenes import SPLITS
+            from deepsight.data.nuscenes import PROTOCOLS, SPLITS
 
-            if cfg.split is not None and cfg.split not in SPLITS:
-                raise ConfigError(f"data.split={cfg.split!r}: must be one of {list(SPLITS)} or null "
-                                  "(v1.0-trainval's train/val: data.split_file=<a list of scene names>)")
+            if cfg.split is not None and cfg.split not in {**SPLITS, **PROTOCOLS}:
+                raise ConfigError(f"data.split={cfg.split!r}: must be one of {[*SPLITS, *PROTOCOLS]} or null "
+                                  "(every scene of data.version)")
             if cfg.labels != "future" or cfg.theta_offset:
                 raise ConfigError("data.format=nuscenes needs data.labels=future and data.theta_offset=0 (the "
                                   "reader converts nuScenes' poses itself; there is no expert plan)")

@@ -27,7 +27,16 @@ def scenario_of(clip: Clip) -> str:
 
 def split_clips(clips: Sequence[Clip], val_fraction: float) -> tuple[list[int], list[int]]:
     """Deterministic split by clip (never by frame: neighbouring frames are near copies),
-    stratified by scenario type so validation sees every type that has 2+ clips."""
+    stratified by scenario type so validation sees every type that has 2+ clips. Clips that
+    carry a fixed role (meta["split"] = "train" / "val": a benchmark's official split, e.g.
+    nuScenes' data.split=trainval) are split by it instead, and `val_fraction` is unused."""
+    roles = [c.meta.get("split") for c in clips]
+    if any(r is not None for r in roles):
+        bad = sorted({str(r) for r in roles if r not in ("train", "val")})
+        if bad:
+            raise ValueError(f"clips with a fixed split role must all be 'train' or 'val'; found {bad} "
+                             f"(e.g. {next(c.name for c, r in zip(clips, roles, strict=True) if str(r) in bad)})")
+        return [i for i, r in enumerate(roles) if r == "train"], [i for i, r in enumerate(roles) if r == "val"]
     by_type: dict[str, list[int]] = {}
     for i, c in enumerate(clips):
         by_type.setdefault(scenario_of(c), []).append(i)

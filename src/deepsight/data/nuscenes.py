@@ -56,6 +56,7 @@ from scipy.spatial.transform import Rotation
 from deepsight.cache import stable_hash
 from deepsight.conventions import LEFT, RIGHT, STRAIGHT
 from deepsight.data.clips import Clip, ClipError, ClipScan
+from deepsight.data.nuscenes_splits import MINI_TRAIN, MINI_VAL, TRAIN, VAL
 from deepsight.geometry import to_ego, to_world
 
 TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor", "sample_annotation",
@@ -68,12 +69,12 @@ EGO_BOX_OFFSET = 0.5  # m, the ego box's centre ahead of the ego pose (ST-P3 / V
 COMMAND_STEPS = 6  # the command looks 3 s ahead, the protocol's horizon
 COMMAND_LATERAL = 2.0  # m
 TARGETS = {STRAIGHT: (20.0, 0.0), LEFT: (10.0, -10.0), RIGHT: (10.0, 10.0)}  # ego frame, y right
-# nuscenes-devkit's splits.mini_train / mini_val (v1.0-mini's 10 scenes)
-SPLITS = {
-    "mini_train": ("scene-0061", "scene-0553", "scene-0655", "scene-0757", "scene-0796", "scene-1077",
-                   "scene-1094", "scene-1100"),
-    "mini_val": ("scene-0103", "scene-0916"),
-}
+# nuscenes-devkit's named scene lists (deepsight.data.nuscenes_splits)
+SPLITS = {"train": TRAIN, "val": VAL, "mini_train": MINI_TRAIN, "mini_val": MINI_VAL}
+# The protocol's pairs: both lists' scenes are read, and the second one is the validation
+# set (the clips' meta["split"], which deepsight.data.datamodule.split_clips follows
+# instead of data.val_fraction): trainval = v1.0-trainval's 700 / 150, mini = v1.0-mini's 8 / 2
+PROTOCOLS = {"trainval": ("train", "val"), "mini": ("mini_train", "mini_val")}
 
 
 def yaw_of(quaternion: list[float]) -> float:
@@ -185,13 +186,22 @@ def find_scenes(tables: str | Path, cameras: tuple[str, ...] = ()) -> ClipScan:
 
 
 def select_split(scan: ClipScan, split: str) -> ClipScan:
-    """The scenes of a named split (`SPLITS`); a listed scene that is absent is an error."""
-    names = set(SPLITS[split])
+    """The scenes of a named split (`SPLITS`), or of a protocol pair (`PROTOCOLS`) with
+    each scene's role in meta["split"] ("train" / "val"); a listed scene that is absent is
+    an error naming it."""
+    pair = PROTOCOLS.get(split)
+    role = {} if pair is None else {**dict.fromkeys(SPLITS[pair[0]], "train"), **dict.fromkeys(SPLITS[pair[1]], "val")}
+    names = set(role) if role else set(SPLITS[split])
     present = {c.name for c in scan.clips} | {Path(p).name for p, _ in scan.rejected}
     missing = sorted(names - present)
     if missing:
-        raise ClipError(f"data.split={split}: scenes {', '.join(missing)} are not in this nuScenes version")
-    return ClipScan([c for c in scan.clips if c.name in names], [(p, r) for p, r in scan.rejected if Path(p).name in names])
+        shown = ", ".join(missing[:10]) + (f" and {len(missing) - 10} more" if len(missing) > 10 else "")
+        raise ClipError(f"data.split={split}: {len(missing)} of its {len(names)} scenes are not in this nuScenes "
+                        f"version: {shown}")
+    clips = [c for c in scan.clips if c.name in names]
+    for c in clips if role else ():
+        c.meta["split"] = role[c.name]
+    return ClipScan(clips, [(p, r) for p, r in scan.rejected if Path(p).name in names])
 
 
 def _scene(path: Path, scene: dict[str, Any], by: dict[str, dict[str, dict[str, Any]]],
