@@ -37,10 +37,10 @@ table:
     - {id: vlm, method: "Qwen2.5-VL (no WM, no CoT)", run: nuscenes_vlm, paper: {},
        needs: "no nuScenes runs (needs data=nuscenes data.root=...)"}
     - {id: fsdrive, method: "FSDrive* (VAE codes, five frames)", run: nuscenes_fsdrive,
-       needs: "no nuScenes runs (world targets on nuScenes' 2 Hz keyframes not implemented)",
+       needs: "no nuScenes runs (needs data=nuscenes data.root=...)",
        paper: {l1: 0.27, l2: 0.33, l3: 0.56, lavg: 0.35, c1: 0.0007, c2: 0.0010, c3: 0.0024, cavg: 0.0014}}
     - {id: full, method: DeepSight, run: nuscenes_full,
-       needs: "no nuScenes runs (world targets on nuScenes' 2 Hz keyframes not implemented)",
+       needs: "no nuScenes runs (needs data=nuscenes data.root=... and a CoT chat server, cot.chat.url)",
        paper: {l1: 0.16, l2: 0.31, l3: 0.52, lavg: 0.33, c1: 0.0002, c2: 0.0007, c3: 0.0027, cavg: 0.0012}}
   claims:
     - {text: "DeepSight's L2 is below FSDrive*'s", column: lavg, better: full, worse: fsdrive}
@@ -59,8 +59,11 @@ table:
     0.14/0.21/0.54/0.30 %; World4Drive 0.23/0.47/0.81/0.50 m, 0.02/0.12/0.33/0.16 %) are
     published methods, not run here. The validation scenes are nuScenes' official val split
     (data.split=trainval: 150 scenes, every sample; the devkit's lists in
-    deepsight.data.nuscenes_splits), the training scenes its 700 train scenes. The world-model rows need world
-    targets at 2 Hz, which are not implemented: their training stops before it starts.
+    deepsight.data.nuscenes_splits), the training scenes its 700 train scenes. The world-model rows predict five
+    keyframes 0.5 s apart as BEV class maps drawn from the boxes (nuScenes has no top-down
+    camera), their target encoder pretrained on the same scenes; FSDrive* has no text CoT (its
+    chain of thought is the predicted frames), DeepSight's CoT targets come from the chat
+    annotator (a VLM server at cot.chat.url: nuScenes has no privileged scene labels).
 
 hydra:
   sweeper:

@@ -227,3 +227,23 @@ def test_parallel_workers(server: FakeChat, tmp_path: Path) -> None:
     sent = sorted(base64.b64decode(r["body"]["messages"][1]["content"][-1]["image_url"]["url"].split(",")[1])
                   for r in server.requests)
     assert sent == sorted((clip / "camera" / "rgb_front" / f"{f:05d}.jpg").read_bytes() for f in range(8))
+
+
+def test_a_nuscenes_scene_is_annotated_from_its_keyframes(server: FakeChat, tmp_path: Path) -> None:
+    """A nuScenes scene has no clip folder: the request carries its CAM_FRONT keyframe JPEGs
+    (samples/), 2.0 / 1.0 / 0.5 s back at 2 Hz (keyframes t-4, t-2, t-1), and the cache keys
+    on the scene's own records."""
+    from deepsight.data.clips import find_clips
+    from tests.nuscenes_fixture import write_nuscenes
+
+    scene = find_clips(write_nuscenes(tmp_path / "nuscenes"), ("rgb_front",), "nuscenes").clips[1]
+    idx = annotate_clips([scene], chat(server.url), tmp_path / "cache", frames=[(scene, 5)], progress=False)
+    (req,) = server.requests
+    text, *images = req["body"]["messages"][1]["content"]
+    assert "-2.0 s, -1.0 s, -0.5 s" in text["text"]
+    sent = [base64.b64decode(i["image_url"]["url"].removeprefix("data:image/jpeg;base64,")) for i in images]
+    assert sent == [scene.image_path("rgb_front", f).read_bytes() for f in (1, 3, 4, 5)]
+    assert all("samples/CAM_FRONT" in str(scene.image_path("rgb_front", f)) for f in (1, 5))
+    assert idx.get(scene, 5).kept and idx.report.annotated == 1
+    again = annotate_clips([scene], chat(server.url), tmp_path / "cache", frames=[(scene, 5)], progress=False)
+    assert len(server.requests) == 1 and again.get(scene, 5).summary == idx.get(scene, 5).summary  # cached

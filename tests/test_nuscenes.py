@@ -175,16 +175,62 @@ def test_data_nuscenes_trains_and_records_the_3_s_metrics(tmp_path):
     assert "plan 4 waypoints" in prompt_text(DeepSightConfig.from_dict({}))
 
 
+@pytest.fixture
+def chat_url(monkeypatch):
+    """A local OpenAI-compatible chat server (tests.test_cot_chat.FakeChat) for the CoT."""
+    from tests.test_cot_chat import FakeChat
+
+    for var in ("NO_PROXY", "no_proxy"):
+        monkeypatch.setenv(var, "127.0.0.1,localhost")
+    monkeypatch.delenv("DEEPSIGHT_COT_API_KEY", raising=False)
+    server = FakeChat()
+    yield server.url
+    server.close()
+
+
 @pytest.mark.parametrize("row", ["nuscenes_fsdrive", "nuscenes_full"])
-def test_world_model_rows_stop_before_training_naming_why(tmp_path, row):
+def test_world_model_rows_train_on_keyframe_targets(tmp_path, row, chat_url):
+    """The table's world-model rows at size=smoke: five target frames one keyframe (0.5 s)
+    apart, BEV drawn from the boxes (nuScenes has no top-down camera), the target encoder
+    pretrained on the scenes themselves; DeepSight's CoT from the chat annotator."""
+    from deepsight.targets.views import TargetViews, ViewConfig
+    from deepsight.train import train
+    from tests.test_train import compose_train
+
+    root = tmp_path / "nuscenes"
+    write_nuscenes(root)
+    cfg = compose_train([f"+ablation={row}", "size=smoke", f"data.root={root}", "data.stride=1",
+                         f"paths.cache={tmp_path / 'cache'}", f"paths.runs={tmp_path}", "logger=csv", "threads=1",
+                         f"cot.chat.url={chat_url}", "cot.chat.api_key_env=null"])
+    assert cfg.name == row and cfg.world.source == "annotations" and cfg.cot.enabled == (row == "nuscenes_full")
+    rec = train(cfg, run_dir=tmp_path / "run")
+    assert rec["status"] == "finished" and rec["global_step"] == 4
+    assert "computed 18 samples (90 images) in 3 clips" in rec["data"]["world_targets"]
+    cot = rec["data"]["cot"]
+    assert (cot is None) if row == "nuscenes_fsdrive" else (cot["annotated"] == 18 and cot["annotator_errors"] == {})
+    assert np.isfinite(json.loads((tmp_path / "run" / "results.json").read_text())["metrics"]["val/loss_world"])
+    scene = find_clips(root / "v1.0-mini", fmt="nuscenes").clips[1]
+    views = TargetViews(ViewConfig(frames=5, source="annotations", clip_format="nuscenes"))
+    assert views.pairs(scene, 2) == [(2, -1), (3, 2), (4, 2), (5, 2), (6, 2)]  # keyframes t .. t + 2 s
+    from deepsight.conventions import EGO_CLASS, OBSTACLE, VEHICLE, WALKER_CLASS
+
+    ids = views.annotation_ids(scene, 0, 0)  # scene-0103's start, 0.5 m/px, ego at (64, 64), x up, y right
+    assert ids[64, 64] == EGO_CLASS and ids[40, 72] == VEHICLE and ids[37, 64] == WALKER_CLASS  # 12 m / 4 m right; 13.5 m
+    barrier = find_clips(root / "v1.0-mini", fmt="nuscenes").clips[0]  # scene-0061, north: 3 m ahead, 5 m right
+    assert views.annotation_ids(barrier, 0, 0)[58, 74] == OBSTACLE
+    with pytest.raises(Exception, match=r"frames 8\.\.12 \(t \+ 2\.0 s\) but the clip has frames 0\.\.11"):
+        views.check(scene, 8)
+
+
+def test_a_top_down_world_target_on_nuscenes_is_refused_naming_the_way(tmp_path):
     from deepsight.config import ConfigError
     from deepsight.prepare import prepare
     from tests.test_train import compose_train
 
     write_nuscenes(tmp_path)
-    cfg = compose_train([f"+ablation={row}", "size=smoke", f"data.root={tmp_path}", f"paths.cache={tmp_path / 'c'}"])
-    assert cfg.name == row and cfg.actions.waypoints == 6 and cfg.data.format == "nuscenes"
-    with pytest.raises(ConfigError, match="nuScenes keyframes are 2 Hz"):
+    cfg = compose_train(["+ablation=nuscenes_full", "size=smoke", f"data.root={tmp_path}",
+                         f"paths.cache={tmp_path / 'c'}", "world.source=rgb_top_down"])
+    with pytest.raises(ConfigError, match="no top-down camera.*world.source=annotations"):
         prepare(cfg, progress=False)
 
 

@@ -7,7 +7,8 @@
 # lateral offset (the benchmark's convention), the protocol's ego box (4.084 x 1.85 m, 0.5 m
 # ahead). 6 waypoints over 3 s: actions.waypoints=6 must be given too (checked before training).
 # Validation logs L2 and collision rates at 1, 2, 3 s in both conventions (ST-P3/VAD, UniAD).
-# World targets are not available yet (they assume 10 Hz frames): world=none (+ablation=nuscenes_vlm).
+# World targets: keyframes 0.5 s apart, BEV drawn from the boxes (world.source=annotations;
+# +ablation=nuscenes_fsdrive | nuscenes_full); CoT from the chat annotator (cot.annotator=chat).
 defaults:
   - embedded
   - _self_

@@ -164,10 +164,11 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
         raise ConfigError(f"data.waypoints={data.waypoints} but actions.waypoints={cfg.actions.waypoints}: the "
                           "labels and the model's plan must have as many waypoints (set both, e.g. "
                           "data=nuscenes actions.waypoints=6)")
-    if data.format == "nuscenes" and cfg.world.mode != "none":
-        raise ConfigError(f"world.mode={cfg.world.mode} with data.format=nuscenes: world targets read frames "
-                          "0.5 s apart at 10 Hz (deepsight.targets.views.STEP) and nuScenes keyframes are 2 Hz; "
-                          "use world=none (a nuScenes world target is not implemented yet)")
+    if data.format == "nuscenes" and cfg.world.mode != "none" and cfg.world.view == "bev" \
+            and cfg.world.source != "annotations":
+        raise ConfigError(f"world.source={cfg.world.source} with data.format=nuscenes: nuScenes has no top-down "
+                          "camera; its BEV targets are drawn from the keyframes' boxes (world.source=annotations), "
+                          "or use world.view=front (CAM_FRONT)")
     clips, rejected = load_clips(data, require, Path(cfg.paths.cache) / "bench2drive", stats)
     pad = data.pad_history
     # Bench2Drive clips: samples that need a bad frame are left out before anything reads

@@ -25,6 +25,7 @@ import math
 import os
 import random
 import urllib.parse
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -64,6 +65,9 @@ class FrameContext:
     history_speeds: list[float]  # m/s at frames t-H .. t, oldest first (the last is frame t)
     history_thetas: list[float]  # yaw (rad) at the same frames
     hz: float = 10.0
+    # the clip's own image lookup (Clip.image_path: a nuScenes scene keeps its JPEGs under
+    # samples/, not in a clip folder); None: <clip>/camera/<camera>/<frame>.jpg
+    image_file: Callable[[str, int], Path] | None = field(default=None, repr=False, compare=False)
     _images: dict[tuple[str, int], bytes] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -71,7 +75,10 @@ class FrameContext:
         return self.clip / "anno" / f"{self.frame:05d}.json.gz"
 
     def image_path(self, camera: str = "rgb_front", frame: int | None = None) -> Path:
-        return self.clip / "camera" / camera / f"{self.frame if frame is None else frame:05d}.jpg"
+        frame = self.frame if frame is None else frame
+        if self.image_file is not None:
+            return self.image_file(camera, frame)
+        return self.clip / "camera" / camera / f"{frame:05d}.jpg"
 
     def image_bytes(self, camera: str = "rgb_front", frame: int | None = None) -> bytes:
         """The encoded JPEG of `camera` at `frame` (default: this frame), read once."""
@@ -381,7 +388,7 @@ class ChatConfig:
     timeout_s: float = 60.0
     retries: int = 3  # extra attempts after the first (the openai client's max_retries)
     camera: str = "rgb_front"
-    history_offsets: tuple[int, ...] = (20, 10, 5)  # frames before t (at 10 Hz: 2.0, 1.0, 0.5 s)
+    history_offsets: tuple[int, ...] = (20, 10, 5)  # 10 Hz frames before t (2.0, 1.0, 0.5 s; scaled to the clip's rate)
     max_tokens: int = 400
     temperature: float = 0.0
 
@@ -439,7 +446,10 @@ class ChatAnnotator:
 
     def request_body(self, frame: FrameContext) -> dict[str, Any]:
         """The chat request: history frames (oldest first), then the current one."""
-        offsets = sorted({o for o in self.cfg.history_offsets if 0 < o <= frame.frame}, reverse=True)
+        # history_offsets are 10 Hz frames; a source at another rate (nuScenes' 2 Hz
+        # keyframes) looks the same seconds back in its own frames
+        offsets = sorted({f for f in (round(o * frame.hz / 10) for o in self.cfg.history_offsets)
+                          if 0 < f <= frame.frame}, reverse=True)
         times = ", ".join(f"-{o / frame.hz:.1f} s" for o in offsets)
         history = f"{len(offsets)} earlier frames (at {times}, oldest first)" if offsets else "no earlier frames"
         command = frame.anno.get("command_near")

@@ -189,10 +189,12 @@ def clip_hz(clip: Clip) -> float:
     return float(hz)
 
 
-def clip_fingerprint(clip: Path) -> str:
+def clip_fingerprint(clip: ClipLike) -> str:
     """Changes when the clip is re-collected, not when it is copied (no mtimes): copying the
-    data must not pay for re-annotation."""
-    return shared_clip_fingerprint(clip, ("anno",), mtimes=False)
+    data must not pay for re-annotation. A source without a clip folder of its own (a
+    nuScenes scene) gives its own fingerprint (its records in the shared tables)."""
+    own = getattr(clip, "fingerprint", None)
+    return own() if callable(own) else shared_clip_fingerprint(_path(clip), ("anno",), mtimes=False)
 
 
 def _number(clip: Clip, frame: int, key: str) -> float:
@@ -212,7 +214,7 @@ def frame_contexts(clip: Clip, frames: list[int], history_s: float = 2.0) -> lis
         past = range(max(0, f - span), f + 1)
         speeds = [_number(clip, i, "speed") for i in past]
         thetas = [_number(clip, i, "theta") for i in past]
-        out.append(FrameContext(clip.path, f, clip.anno(f), speeds, thetas, hz))
+        out.append(FrameContext(clip.path, f, clip.anno(f), speeds, thetas, hz, image_file=clip.image_path))
     return out
 
 
@@ -322,7 +324,7 @@ def annotate_clips(
         for clip, want in wanted:
             if not want:
                 continue
-            fp = clip_fingerprint(clip.path)
+            fp = clip_fingerprint(clip)
             path = Path(cache_dir) / key / f"{clip.name}.jsonl"
             cache = _load_cache(path, fp)
             if cache is None:

@@ -7,10 +7,10 @@ docs/data_format.md ("BEV conventions", deepsight.conventions) at a known scale,
 in the ego frame the target is wanted in (no warp).
 
 Drawn: the ego, vehicles (emergency vehicles by their CARLA blueprint), walkers, traffic
-lights by state (on their box: Bench2Drive's light box), stop signs, and the embedded
-clips' `static_props` (cones, barriers), in the embedded renderer's priority order
-(later wins): traffic lights, stop signs, static obstacles, walkers, vehicles, emergency
-vehicles, the ego. Not drawn, because the annotations do not hold them: the road,
+lights by state (on their box: Bench2Drive's light box), stop signs, and obstacles (the
+embedded clips' `static_props`, cones and barriers; nuScenes' `movable_object.*` boxes),
+in the embedded renderer's priority order (later wins): traffic lights, stop signs,
+static obstacles, walkers, vehicles, emergency vehicles, the ego. Not drawn, because the annotations do not hold them: the road,
 sidewalks, lane markings, stop lines and the route (a Bench2Drive frame has only its next
 route point and the far command point), which stay `unlabeled`.
 """
@@ -57,7 +57,7 @@ def box_class(box: dict[str, Any], first: bool = False) -> int | None:
         return LIGHT_CLASS.get(str(box.get("state", "")).lower(), STOP)
     if cls == "traffic_sign":
         return STOP if "stop" in str(box.get("type_id", "")).lower() else None
-    if cls == "static_prop":
+    if cls == "static_prop" or str(cls).startswith("movable_object."):  # nuScenes: barriers, cones, debris
         return OBSTACLE
     return None
 

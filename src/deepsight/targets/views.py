@@ -1,7 +1,8 @@
 """Which images make a sample's world target, and how BEV frames are warped into the ego frame.
 
 For a sample at frame t the targets are the frames t + offsets (offsets 0 or 0, 5, 10, 15,
-20 at 10 Hz: t+0 .. t+2.0 s). BEV frames are ego-centred, so the scene at t+k is drawn around
+20 at 10 Hz: t+0 .. t+2.0 s; a source at another rate steps by its own frames per 0.5 s,
+`meta["hz"]`: nuScenes keyframes, 2 Hz, 0 .. 4). BEV frames are ego-centred, so the scene at t+k is drawn around
 the ego *at t+k*; DeepSight predicts it in the ego frame *at t*, so each future BEV frame is
 warped by the rigid motion between the two ego poses (one cv2.warpAffine). Front-camera
 targets are perspective images and are used as they are.
@@ -26,6 +27,7 @@ import numpy as np
 
 from deepsight.conventions import BEV_CLASSES, BEV_COLORS
 from deepsight.data.clips import FORMATS, Clip, ClipError, open_clip
+from deepsight.data.samples import source_step
 from deepsight.targets.anno_bev import render_annotation_bev
 from deepsight.targets.base import ConfigError
 
@@ -85,9 +87,14 @@ class ViewConfig:
 
     @property
     def offsets(self) -> tuple[int, ...]:
-        """Frames after t of each target frame (10 Hz): start, start + 0.5 s, ..."""
+        """Frames after t of each target frame at 10 Hz: start, start + 0.5 s, ... (the
+        cache keys' form; `frame_offsets` gives them for a clip at its own rate)."""
+        return self.frame_offsets(STEP)
+
+    def frame_offsets(self, step: int) -> tuple[int, ...]:
+        """The same, for a source with `step` frames per 0.5 s."""
         first = round(float(self.start) / 0.5)
-        return tuple(STEP * (first + k) for k in range(int(self.frames)))
+        return tuple(step * (first + k) for k in range(int(self.frames)))
 
     @property
     def camera(self) -> str:
@@ -190,20 +197,25 @@ class TargetViews:
 
     def check(self, clip: Clip, t: int) -> None:
         """Raise ViewError naming clip and frame when a target frame does not exist."""
-        last = t + self.cfg.offsets[-1]
+        offsets = self.offsets(clip)
+        last = t + offsets[-1]
         if t < 0 or last >= clip.frames:
             raise ViewError(
                 f"{clip.path}: no world target at frame {t}: it needs frames {t}..{last} "
-                f"(t + {self.cfg.offsets[-1] / 10:.1f} s at 10 Hz) but the clip has frames "
+                f"(t + {0.5 * offsets[-1] / source_step(clip):.1f} s) but the clip has frames "
                 f"0..{clip.frames - 1}")
+
+    def offsets(self, clip: Clip) -> tuple[int, ...]:
+        """The target frames' offsets after t in `clip`'s own frames."""
+        return self.cfg.frame_offsets(source_step(clip))
 
     def pairs(self, clip: Clip, t: int) -> list[tuple[int, int]]:
         """(source frame, reference frame) per target frame; reference -1 means unwarped
         (front view, and the current BEV frame, which is already in the ego frame at t)."""
         self.check(clip, t)
         if self.cfg.view == "front":
-            return [(t + k, -1) for k in self.cfg.offsets]
-        return [(t + k, t if k else -1) for k in self.cfg.offsets]
+            return [(t + k, -1) for k in self.offsets(clip)]
+        return [(t + k, t if k else -1) for k in self.offsets(clip)]
 
     def load(self, clip: Clip, t: int) -> np.ndarray:
         return np.stack([self.image(clip, src, ref) for src, ref in self.pairs(clip, t)])
