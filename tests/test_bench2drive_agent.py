@@ -102,6 +102,38 @@ def test_the_agent_drives_a_fake_sensor_frame(trained, tmp_path, monkeypatch):  
     assert len((tmp_path / "predictions.jsonl").read_text().splitlines()) == 1  # 3 frames: one replan at 2 Hz
     summary = json.loads((tmp_path / "agent.json").read_text())
     assert summary["replans"] == 1 and summary["nan_compass"] == 1
+    assert summary["max_steer_deg"] == {"value": 70.0, "from": "CARLA default"}  # no leaderboard here
+
+
+def test_the_wheel_angle_is_read_from_the_hero(monkeypatch):
+    """The follower's max_steer_deg comes from the hero's physics control when the
+    leaderboard's CarlaDataProvider can be asked (a stand-in module here: no server)."""
+    import sys
+    import types
+
+    from deepsight.agents.bench2drive_agent import (
+        AgentConf,
+        DeepSightLeaderboardAgent,
+        hero_max_steer_deg,
+    )
+
+    assert hero_max_steer_deg() is None  # no srunner on this machine
+    wheels = [carla.WheelPhysicsControl(max_steer_angle=a) for a in (69.5, 69.5, 0.0, 0.0)]
+    hero = types.SimpleNamespace(get_physics_control=lambda: types.SimpleNamespace(wheels=wheels))
+    provider = types.SimpleNamespace(get_hero_actor=lambda: hero)
+    module = types.ModuleType("srunner.scenariomanager.carla_data_provider")
+    module.CarlaDataProvider = provider
+    for name in ("srunner", "srunner.scenariomanager"):
+        monkeypatch.setitem(sys.modules, name, types.ModuleType(name))
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    assert hero_max_steer_deg() == pytest.approx(69.5)
+    agent = DeepSightLeaderboardAgent.__new__(DeepSightLeaderboardAgent)
+    agent.conf, agent.follower = AgentConf(), None
+    assert agent._follower().cfg.max_steer_deg == pytest.approx(69.5) and agent.max_steer_from == "hero physics control"
+    agent.conf, agent.follower = AgentConf(follower={"max_steer_deg": 60.0}), None
+    assert agent._follower().cfg.max_steer_deg == 60.0 and agent.max_steer_from == "agent config"
+    provider.get_hero_actor = lambda: None
+    assert hero_max_steer_deg() is None
 
 
 def test_an_agent_config_that_is_no_mapping_is_named(tmp_path):

@@ -101,6 +101,27 @@ def gps_to_world(lat: float, lon: float, lat_ref: float = 0.0, lon_ref: float = 
     return mx - mx0, -(my - my0)
 
 
+# carla::rpc::WheelPhysicsControl's max_steer_angle default in CARLA 0.9.15 (degrees); the
+# hero's own value, when the server can be asked, wins (`hero_max_steer_deg`)
+CARLA_MAX_STEER_DEG = 70.0
+
+
+def hero_max_steer_deg() -> float | None:
+    """The hero vehicle's largest front-wheel max_steer_angle (degrees) from the server,
+    through the leaderboard's CarlaDataProvider; None where there is no leaderboard, no
+    hero or no physics control to read (the caller falls back to CARLA's default)."""
+    try:
+        from srunner.scenariomanager.carla_data_provider import CarlaDataProvider
+    except ImportError:
+        return None
+    hero = CarlaDataProvider.get_hero_actor()
+    if hero is None:
+        return None
+    wheels = list(hero.get_physics_control().wheels)
+    angles = [float(w.max_steer_angle) for w in wheels[:2]]  # CARLA lists the front wheels first
+    return max(angles) if angles and max(angles) > 0 else None
+
+
 @dataclass
 class AgentConf:
     """`setup(path)`: a run folder or .ckpt, or a YAML file with these keys."""
@@ -112,9 +133,10 @@ class AgentConf:
     lat_ref: float = 0.0
     lon_ref: float = 0.0
     save_path: str | None = None  # metric_info.json goes here ($SAVE_PATH wins)
-    # The follower's wheel-angle scale: CARLA's Lincoln MKZ 2020 (Bench2Drive's ego) turns
-    # its front wheels up to 70 degrees (check vehicle.get_physics_control() on your server).
-    follower: dict = field(default_factory=lambda: {"max_steer_deg": 70.0})
+    # The follower's keys (deepsight.sim.controller.FollowerConfig). Without max_steer_deg
+    # (the wheel angle at steer = 1) it is read from the hero's physics control at the first
+    # tick (the front wheels' max_steer_angle), else CARLA's default (`CARLA_MAX_STEER_DEG`).
+    follower: dict = field(default_factory=dict)
 
     @classmethod
     def load(cls, path: str | Path) -> AgentConf:
@@ -141,7 +163,8 @@ class DeepSightLeaderboardAgent(AutonomousAgent):
         self.conf = AgentConf.load(path_to_conf_file)
         self.agent = DeepSightAgent(self.conf.run, self.conf.checkpoint, replan_hz=self.conf.replan_hz,
                                     hz=HZ_MODEL, threads=self.conf.threads)
-        self.follower = TrajectoryFollower(FollowerConfig.from_dict(self.conf.follower))
+        self.follower: TrajectoryFollower | None = None  # at the first tick: the hero exists by then
+        self.max_steer_from = ""
         self.ticks = 0
         self.frame = 0
         self.control = carla.VehicleControl(throttle=0.0, steer=0.0, brake=1.0)
@@ -223,12 +246,24 @@ class DeepSightLeaderboardAgent(AutonomousAgent):
         if tick % round(HZ_LEADERBOARD / HZ_MODEL) == 0:  # a model frame; the tick between repeats it
             obs = self.observation(input_data, ego, dynamics)
             traj = self.agent.act(obs)
-            ctl = self.follower.control(traj, ego.speed)
+            ctl = self._follower().control(traj, ego.speed)
             self.control = carla.VehicleControl(throttle=float(ctl.throttle), steer=float(ctl.steer),
                                                 brake=float(ctl.brake))
             self.frame += 1
         self._log(ego, dynamics)  # every tick, as Bench2Drive's agents log it
         return self.control
+
+    def _follower(self) -> TrajectoryFollower:
+        """The follower, built at the first tick with the hero's wheel angle (see AgentConf)."""
+        if self.follower is None:
+            keys = dict(self.conf.follower)
+            self.max_steer_from = "agent config"
+            if "max_steer_deg" not in keys:
+                angle = hero_max_steer_deg()
+                keys["max_steer_deg"] = CARLA_MAX_STEER_DEG if angle is None else angle
+                self.max_steer_from = "CARLA default" if angle is None else "hero physics control"
+            self.follower = TrajectoryFollower(FollowerConfig.from_dict(keys))
+        return self.follower
 
     def _log(self, e: Actor, d: EgoDynamics) -> None:
         c, s = math.cos(e.yaw), math.sin(e.yaw)
@@ -245,6 +280,8 @@ class DeepSightLeaderboardAgent(AutonomousAgent):
             write_json_atomic(Path(out) / "metric_info.json", self.metric_log)
             summary = self.agent.finish()
             summary["nan_compass"] = self.nan_compass
+            if self.follower is not None:
+                summary["max_steer_deg"] = {"value": self.follower.cfg.max_steer_deg, "from": self.max_steer_from}
             (Path(out) / "predictions.jsonl").write_text(
                 "".join(json.dumps(r) + "\n" for r in summary.pop("predictions")))
             write_json_atomic(Path(out) / "agent.json", summary)
