@@ -27,7 +27,7 @@ EXPECTED = {
     "lambda_0_5": ("features", 5, "bev", True, 0.5), "lambda_1": ("features", 5, "bev", True, 1.0),
     "lambda_2": ("features", 5, "bev", True, 2.0), "baseline": ("none", None, None, False, 1.0),
     # tab:nuscenes_results' rows (data=nuscenes, 6 waypoints; tests/test_nuscenes.py)
-    "nuscenes_vlm": ("none", None, None, False, 1.0), "nuscenes_fsdrive": ("codes", 5, "bev", True, 1.0),
+    "nuscenes_vlm": ("none", None, None, False, 1.0), "nuscenes_fsdrive": ("codes", 5, "bev", False, 1.0),
     "nuscenes_full": ("features", 5, "bev", True, 1.0),
 }
 # A model and target encoders small enough for a few training steps in seconds.
