@@ -43,3 +43,12 @@ def test_multinode_launcher_needs_a_device_count():
 def test_single_gpu_job_launcher_composes():
     launcher, _ = _launcher(["hydra/launcher=slurm_gpu", "hydra.launcher.partition=gpu"])
     assert (launcher["nodes"], launcher["tasks_per_node"], launcher["gpus_per_node"]) == (1, 1, 1)
+
+
+def test_parallel_local_jobs_share_the_cores():
+    from deepsight.sweep import job_threads
+
+    assert job_threads(None, cores=2) is None and job_threads(1, cores=16) is None  # one job: torch's default
+    assert job_threads(2, cores=2) == 1 and job_threads(4, cores=16) == 4 and job_threads(3, cores=16) == 5
+    assert job_threads(8, cores=2) == 1  # never 0
+    assert job_threads(-1, cores=16) == 1  # joblib's -1: a job per core

@@ -285,11 +285,38 @@ def run_bench(cfg: DictConfig, spec: TableSpec, row: Row) -> None:
     print(f"sweep: bench {spec.name} -> {path}")
 
 
+def job_threads(n_jobs: int | None, cores: int | None = None) -> int | None:
+    """Torch threads for each of `n_jobs` local jobs running at once (joblib's n_jobs; -1 =
+    one per core): the cores shared out, at least one each; None for one job at a time
+    (torch's default, every core). Jobs that each spin a thread per core on shared cores run
+    several times slower than one-thread jobs (`python -m deepsight.bench.threads`)."""
+    cores = cores or os.cpu_count() or 1
+    if n_jobs is None or n_jobs == 1:
+        return None
+    n = cores if n_jobs < 0 else n_jobs
+    return max(1, cores // n)
+
+
+def _launcher_jobs() -> int | None:
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        n = HydraConfig.get().launcher.get("n_jobs")
+    except ValueError:  # not under Hydra (a direct call)
+        return None
+    return None if n is None else int(n)
+
+
 @hydra.main(config_path=CONF, config_name="sweep_job", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     spec = table_spec(cfg)
     row = find_row(spec, cfg.row)
     print(f"sweep {spec.name}: row {row.id} seed {cfg.seed} routes {list(cfg.routes)}")
+    if (threads := job_threads(_launcher_jobs())) is not None:  # a training's own `threads=` still wins
+        import torch
+
+        torch.set_num_threads(threads)
+        print(f"sweep: {_launcher_jobs()} jobs at once: {threads} torch thread(s) each")
     {"run": run_trained, "reference": run_reference, "bench": run_bench}[row.kind](cfg, spec, row)
 
 
