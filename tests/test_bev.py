@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deepsight.config import from_dict
 from deepsight.conventions import (
     BEV_CLASSES,
     EGO_CLASS,
@@ -184,6 +185,6 @@ def test_dash_pieces():
 
 def test_bev_config_errors():
     with pytest.raises(ValueError, match="zoom"):
-        BevConfig.from_dict({"zoom": 2})
+        from_dict(BevConfig, {"zoom": 2}, "sensors.bev")
     with pytest.raises(RuntimeError, match="before reset"):
         BevRenderer().render(Snapshot(0, 0.0, ego_at(), []))

@@ -15,6 +15,7 @@ import pytest
 import torch
 import yaml
 
+from deepsight.config import from_dict
 from deepsight.data.clips import find_clips
 from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
 from deepsight.data.vision_cache import VisionFeatureCache
@@ -81,7 +82,7 @@ def test_live_input_equals_the_recorded_one(sim_clips, tmp_path):
     cams = ["rgb_front", "rgb_front_left", "rgb_back"]
     live = LiveFrames(cams, "rgb_front", jpeg_quality=int(meta["jpeg_quality"]))
     sensors = yaml.safe_load((CONF / "sensors" / "default.yaml").read_text())
-    world = World(sensors=SensorSuite(SensorConfig.from_dict(sensors)))
+    world = World(sensors=SensorSuite(from_dict(SensorConfig, sensors, "sensors")))
     obs = world.reset(route, render=sorted(live.sensors))
     expert = ExpertAgent()
     expert.reset(route, world.geometry)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from deepsight.config import from_dict
 from deepsight.sim.bev import MapError
 from deepsight.sim.sensors import (
     CAM_TO_OPTICAL,
@@ -308,7 +309,7 @@ def test_bad_input_is_named():
     with pytest.raises(MapError, match="bicycle"):
         s.render(snap, ["CAM_FRONT"])
     with pytest.raises(ValueError, match="fov"):
-        SensorConfig.from_dict({"fov": 90})
+        from_dict(SensorConfig, {"fov": 90}, "sensors")
     with pytest.raises(ValueError, match="CAM_TOP"):
         SensorConfig(cameras=("CAM_TOP",))
     bad = straight_road()
@@ -319,4 +320,4 @@ def test_bad_input_is_named():
 
 def test_yaml_mirrors_the_dataclass():
     d = yaml.safe_load((ROOT / "conf" / "sensors" / "default.yaml").read_text())
-    assert SensorConfig.from_dict(d) == SensorConfig()
+    assert from_dict(SensorConfig, d, "sensors") == SensorConfig()

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from deepsight.config import from_dict
 from deepsight.evaluate import drive
 from deepsight.metrics.comfort import load_metric_info, route_comfort
 from deepsight.sim.agents import ConstantSpeedAgent, ExpertAgent, ScriptedAgent
@@ -171,8 +172,8 @@ def test_scenario_parameter_overrides() -> None:
     with pytest.raises(ScenarioError, match="HardBreakRoute: unknown scenario parameter"):
         World(WorldConfig(scenario_params={"HardBreakRoute": {"lead_gapp": 1}})).reset(
             RouteSpec(1, "HardBreakRoute", 9, 0))
-    with pytest.raises(ValueError, match="unknown world setting"):
-        WorldConfig.from_dict({"hz": 10, "warp": 9})
+    with pytest.raises(ValueError, match=r"sim config: unknown key\(s\) \['warp'\]"):
+        from_dict(WorldConfig, {"hz": 10, "warp": 9}, "sim config")
 
 
 def test_scene_labels_see_the_scenario() -> None:

@@ -41,6 +41,16 @@ def to_plain(cfg: Any) -> Any:
     return cfg
 
 
+def plain_tree(x: Any) -> Any:
+    """A deep plain copy: mappings (OmegaConf's too) -> dicts with str keys, sequences ->
+    lists; anything else unchanged (what a `dict` field of a record or a route set holds)."""
+    if isinstance(x, Mapping) or isinstance(x, DictConfig):
+        return {str(k): plain_tree(v) for k, v in x.items()}
+    if isinstance(x, list | tuple) or OmegaConf.is_list(x):
+        return [plain_tree(v) for v in x]
+    return x
+
+
 def from_dict(cls: type[T], data: Mapping[str, Any] | T | None, where: str) -> T:
     """Dataclass `cls` from a mapping: missing keys take the defaults, unknown keys raise
     ConfigError naming `where.key`; an instance of `cls` passes through."""
@@ -61,6 +71,8 @@ def from_dict(cls: type[T], data: Mapping[str, Any] | T | None, where: str) -> T
         sub = _nested_dataclass(hints[name])
         if sub is not None and isinstance(value, Mapping):
             value = from_dict(sub, value, f"{where}.{name}")
+        elif hints[name] is dict or typing.get_origin(hints[name]) is dict:  # free-form: plain all the way down
+            value = plain_tree(value)
         elif isinstance(value, list):
             value = tuple(value)
         kwargs[name] = value

@@ -46,6 +46,7 @@ from tqdm import tqdm
 
 from deepsight.atomic import write_json_atomic, write_text_atomic
 from deepsight.cache import stable_hash
+from deepsight.config import from_dict
 from deepsight.metrics.bench2drive import (
     Bench2DriveMetrics,
     Results,
@@ -167,7 +168,7 @@ def _make_world(agent: Agent) -> World:
     if agent.sensors:
         from deepsight.sim.sensors import SensorConfig, SensorSuite
 
-        sensors = SensorSuite(SensorConfig.from_dict(_WORKER["sensors_cfg"] or {}))
+        sensors = SensorSuite(from_dict(SensorConfig, _WORKER["sensors_cfg"] or {}, "sensors"))
     return World(_WORKER["world_cfg"], sensors=sensors)
 
 
@@ -455,7 +456,7 @@ def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str)
     from omegaconf import OmegaConf
 
     routes = selected_routes(cfg)
-    world_cfg = WorldConfig.from_dict(OmegaConf.to_container(cfg.sim, resolve=True), where="conf/sim")
+    world_cfg = from_dict(WorldConfig, OmegaConf.to_container(cfg.sim, resolve=True), "conf/sim")
     sensors_cfg = OmegaConf.to_container(cfg.sensors, resolve=True) if cfg.get("sensors") is not None else None
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")
     identity = evaluation_identity(cfg, agent_name, routes)

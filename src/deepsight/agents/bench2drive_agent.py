@@ -48,6 +48,7 @@ import numpy as np
 import yaml
 
 from deepsight.atomic import write_json_atomic
+from deepsight.config import from_dict
 from deepsight.drive.agent import DeepSightAgent
 from deepsight.geometry import compass_to_yaw
 from deepsight.sim.controller import FollowerConfig, TrajectoryFollower
@@ -262,7 +263,7 @@ class DeepSightLeaderboardAgent(AutonomousAgent):
                 angle = hero_max_steer_deg()
                 keys["max_steer_deg"] = CARLA_MAX_STEER_DEG if angle is None else angle
                 self.max_steer_from = "CARLA default" if angle is None else "hero physics control"
-            self.follower = TrajectoryFollower(FollowerConfig.from_dict(keys))
+            self.follower = TrajectoryFollower(from_dict(FollowerConfig, keys, "follower config"))
         return self.follower
 
     def _log(self, e: Actor, d: EgoDynamics) -> None:

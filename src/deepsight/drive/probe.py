@@ -40,7 +40,7 @@ class TokenisedExpert:
             raise ValueError(f"agent.replan_hz={replan_hz} must divide the world's {hz} Hz")
         self.every, self.replan_hz, self.quantize = round(hz / replan_hz), replan_hz, quantize
         self.tokens = ActionTokenizer(from_dict(ActionTokenConfig, actions, "agent.actions"))
-        self.expert = Expert(ExpertConfig.from_dict(expert))
+        self.expert = Expert(from_dict(ExpertConfig, expert, "expert config"))
         self.sensors: set[str] = set()
         self._reset_state()
 

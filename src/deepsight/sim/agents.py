@@ -14,6 +14,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from deepsight.config import from_dict
 from deepsight.geometry import to_ego, to_world
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.roads import RouteFrame
@@ -39,7 +40,7 @@ class ExpertAgent:
         from deepsight.sim.expert import Expert, ExpertConfig
 
         self.sensors: set[str] = set()
-        self.expert = Expert(ExpertConfig.from_dict(overrides))
+        self.expert = Expert(from_dict(ExpertConfig, overrides, "expert config"))
 
     def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
         self.expert.reset(route, geometry)

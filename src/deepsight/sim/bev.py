@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from deepsight.config import from_dict
 from deepsight.conventions import (  # the class table of docs/data_format.md
     BEV_COLORS,
     EGO_CLASS,
@@ -227,10 +226,6 @@ class BevConfig:
     def ego_pixel(self) -> tuple[int, int]:
         """(row, col) of the ego position."""
         return self.size // 2, self.size // 2
-
-    @classmethod
-    def from_dict(cls, d: dict) -> BevConfig:
-        return from_dict(cls, d, "sensors.bev")
 
 
 def world_to_bev(points: np.ndarray, ego: Actor, cfg: BevConfig) -> np.ndarray:

@@ -43,7 +43,7 @@ from typing import Any
 from tqdm import tqdm
 
 import deepsight.sim.world  # noqa: F401  (registers the sim group's schema, which conf/collect.yaml composes)
-from deepsight.config import CONF_DIR, compose
+from deepsight.config import CONF_DIR, compose, from_dict
 from deepsight.sim.clip_writer import ClipInfo, ClipWriter, clip_name, is_complete
 from deepsight.sim.sensors import SensorConfig, SensorSuite
 from deepsight.sim.state import Control
@@ -173,18 +173,18 @@ def collect_route(task: RouteTask) -> RouteResult:
     res = RouteResult(r.id, r.scenario, name, "failed")
     t0 = time.perf_counter()
     try:
-        suite = SensorSuite(SensorConfig.from_dict(task.sensors))
+        suite = SensorSuite(from_dict(SensorConfig, task.sensors, "sensors"))
         agent = ExpertAgent()
         driver = None
         if task.driver:  # DAgger: a trained run drives, the expert only labels
             from hydra.utils import instantiate
 
             driver = instantiate({"_target_": task.driver_agent, "run": task.driver, "threads": 1})
-            world = World(WorldConfig.from_dict(task.world), sensors=SensorSuite(SensorConfig.from_dict(task.sensors)))
+            world = World(from_dict(WorldConfig, task.world, "sim config"), sensors=SensorSuite(from_dict(SensorConfig, task.sensors, "sensors")))
             obs = world.reset(r, render=sorted(driver.sensors))
             driver.reset(r, world.geometry)
         else:
-            world = World(WorldConfig.from_dict(task.world))
+            world = World(from_dict(WorldConfig, task.world, "sim config"))
             obs = world.reset(r)
         agent.reset(r, world.geometry)
         weather = make_weather(r.weather)  # the look the world gives this route
@@ -312,7 +312,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
     out.mkdir(parents=True, exist_ok=True)
     world_cfg = OmegaConf.to_container(cfg.sim, resolve=True)
     sensor_cfg = OmegaConf.to_container(cfg.sensors, resolve=True)
-    SensorConfig.from_dict(sensor_cfg)  # fail on a bad sensor config before any worker starts
+    from_dict(SensorConfig, sensor_cfg, "sensors")  # fail on a bad sensor config before any worker starts
     from deepsight.sim.noise import NoiseConfig
 
     noise = OmegaConf.to_container(cfg.noise, resolve=True) if cfg.get("noise") is not None else None

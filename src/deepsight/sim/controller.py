@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deepsight.config import from_dict
 from deepsight.sim.state import Control, Trajectory
 
 
@@ -64,10 +63,6 @@ class FollowerConfig:
     max_steer_deg: float = 40.0  # must match the world's
     half_length: float = 2.45  # the ego's L/2 in the bicycle model
     hz: float = 10.0
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> FollowerConfig:
-        return from_dict(cls, d, "follower config")
 
 
 def desired_speed(waypoints: np.ndarray, dt: float = 0.5) -> float:

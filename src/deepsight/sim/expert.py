@@ -38,7 +38,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deepsight.config import from_dict
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios.roads import LaneMap, RouteFrame
 from deepsight.sim.state import (
@@ -82,10 +81,6 @@ class ExpertConfig:
     ev_range: float = 70.0  # m behind where an emergency vehicle is yielded to
     blocker_range: float = 45.0  # m ahead where a static blocker starts an overtake
     nudges: tuple[float, ...] = (0.5, 0.9, 1.3, 1.6)  # m to the right
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> ExpertConfig:
-        return from_dict(cls, d, "expert config")
 
 
 @dataclass

@@ -47,6 +47,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
+from deepsight.config import from_dict
 from deepsight.geometry import to_ego, to_world
 from deepsight.sim.bev import BevConfig
 from deepsight.sim.records import metric_info_path, result_path, route_id
@@ -119,8 +120,8 @@ def default_configs() -> tuple[WorldConfig, SensorConfig]:
     sens = CONF_DIR / "sensors" / "default.yaml"
     # the sim file holds only overrides of WorldConfig's defaults (its `defaults` list names the schema)
     over = {k: v for k, v in (yaml.safe_load(sim.read_text()) or {}).items() if k != "defaults"} if sim.is_file() else {}
-    world = WorldConfig.from_dict(over, where=str(sim))
-    sensors = SensorConfig.from_dict(yaml.safe_load(sens.read_text())) if sens.is_file() else SensorConfig()
+    world = from_dict(WorldConfig, over, str(sim))
+    sensors = from_dict(SensorConfig, yaml.safe_load(sens.read_text()), "sensors") if sens.is_file() else SensorConfig()
     return world, sensors
 
 
@@ -273,11 +274,11 @@ def _pose(row: dict) -> Pose:
 def _as_world_cfg(cfg: WorldConfig | dict | None) -> WorldConfig:
     if isinstance(cfg, WorldConfig):
         return cfg
-    return WorldConfig.from_dict(cfg) if cfg is not None else default_configs()[0]
+    return from_dict(WorldConfig, cfg, "sim config") if cfg is not None else default_configs()[0]
 
 
 def _as_sensor_cfg(cfg: SensorConfig | dict | None) -> SensorConfig:
-    sc = cfg if isinstance(cfg, SensorConfig) else (SensorConfig.from_dict(cfg) if cfg is not None else default_configs()[1])
+    sc = cfg if isinstance(cfg, SensorConfig) else (from_dict(SensorConfig, cfg, "sensors") if cfg is not None else default_configs()[1])
     # Only the front camera is needed: fewer cameras make reset faster and never touch physics.
     return replace(sc, cameras=(CAMERA_NAME,))
 

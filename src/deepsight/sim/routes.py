@@ -29,6 +29,8 @@ from typing import Any
 
 import yaml
 
+from deepsight.config import plain_tree
+
 
 class RouteError(ValueError):
     """A route set that cannot be used; the message names the file and the entry."""
@@ -45,14 +47,6 @@ class RouteSpec:
     town: str = "Embedded"
 
 
-def _plain(cfg: Any) -> Any:
-    if hasattr(cfg, "items"):
-        return {str(k): _plain(v) for k, v in cfg.items()}
-    if isinstance(cfg, list | tuple) or type(cfg).__name__ == "ListConfig":
-        return [_plain(v) for v in cfg]
-    return cfg
-
-
 def load_routes(cfg: Any) -> list[RouteSpec]:
     """Routes from a route-set config (dict/DictConfig as above) or a YAML file path."""
     from deepsight.sim.scenarios import SCENARIOS
@@ -65,7 +59,7 @@ def load_routes(cfg: Any) -> list[RouteSpec]:
             raise RouteError(f"{path}: cannot read the route set ({e})") from e
         where = str(path)
     else:
-        data = _plain(cfg)
+        data = plain_tree(cfg)
         where = f"conf/routes/{data.get('name', '?')}.yaml" if isinstance(data, dict) else "route set"
     if not isinstance(data, dict):
         raise RouteError(f"{where}: a route set must be a mapping with 'routes' or 'generate'")

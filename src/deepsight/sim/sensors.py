@@ -107,7 +107,7 @@ class SensorConfig:
 
     def __post_init__(self) -> None:
         if isinstance(self.bev, dict):
-            self.bev = BevConfig.from_dict(self.bev)
+            self.bev = from_dict(BevConfig, self.bev, "sensors.bev")
         self.cameras = tuple(self.cameras)
         bad = [c for c in self.cameras if c not in CAMERA_MOUNTS]
         if bad:
@@ -118,11 +118,6 @@ class SensorConfig:
             raise ValueError(f"sensors: need 0 < near_m < far_m, got {self.near_m}, {self.far_m}")
         if self.texture_m_per_px <= 0 or self.siren_period_s <= 0:
             raise ValueError("sensors: texture_m_per_px and siren_period_s must be positive")
-
-    @classmethod
-    def from_dict(cls, d: dict) -> SensorConfig:
-        """From a plain dict (e.g. OmegaConf.to_container of cfg.sensors); unknown keys are errors."""
-        return from_dict(cls, d, "sensors")
 
 
 # ---------------------------------------------------------------- poses and projection

@@ -38,7 +38,7 @@ import math
 import time
 import zlib
 from collections.abc import Iterable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,7 +46,7 @@ from highway_env.road.lane import StraightLane
 from highway_env.road.road import LaneIndex
 from hydra.core.config_store import ConfigStore
 
-from deepsight.config import schema_node
+from deepsight.config import from_dict, schema_node
 from deepsight.conventions import LANEFOLLOW, LEFT, RIGHT, STRAIGHT
 from deepsight.geometry import box_corners, wrap_angle
 from deepsight.sim.builder import WorldBuilder
@@ -111,30 +111,9 @@ class WorldConfig:
     scenario_params: dict = field(default_factory=dict)  # {scenario type: {param: value}}
     follower: dict = field(default_factory=dict)  # FollowerConfig overrides
 
-    @classmethod
-    def from_dict(cls, d: dict | None, where: str = "sim config") -> WorldConfig:
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"{where}: unknown world setting(s) {unknown}; known: {sorted(known)}")
-        for k in ("scenario_params", "follower"):
-            if k in d and d[k] is not None:
-                d[k] = _plain(d[k])
-        return cls(**d)
-
     @property
     def dt(self) -> float:
         return 1.0 / self.hz
-
-
-def _plain(x: Any) -> Any:
-    """OmegaConf containers -> plain dicts/lists."""
-    if hasattr(x, "items"):
-        return {str(k): _plain(v) for k, v in x.items()}
-    if isinstance(x, list | tuple) or type(x).__name__ == "ListConfig":
-        return [_plain(v) for v in x]
-    return x
 
 
 class World:
@@ -143,7 +122,7 @@ class World:
     def __init__(self, cfg: WorldConfig | None = None, sensors: Any = None):
         self.cfg = cfg or WorldConfig()
         self.sensors = sensors
-        self.follower = TrajectoryFollower(FollowerConfig.from_dict(self.cfg.follower))
+        self.follower = TrajectoryFollower(from_dict(FollowerConfig, self.cfg.follower, "follower config"))
         self.route: RouteSpec | None = None
         self.scenario = None
         self.monitor = None
