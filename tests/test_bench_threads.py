@@ -14,6 +14,8 @@ def test_a_child_runs_under_its_setting():
     assert SETTINGS[0] == ("libgomp default", "300000", 0)  # the baseline the ratios are against
 
 
-def test_unknown_work_is_named():
+@pytest.mark.parametrize("args", [["--work", "inference"], ["--loads", "two"], ["--steps", "0"]])
+def test_bad_arguments_are_refused(args, capsys):
     with pytest.raises(SystemExit):
-        main(["--work", "inference"])
+        main(args)
+    assert args[0] in capsys.readouterr().err

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from deepsight.metrics.bench2drive import ResultsError
 from deepsight.metrics.compare import difference, main, pair
 from tests.b2d_records import make_record
 
@@ -36,6 +37,19 @@ def test_paired_difference_counts_every_route(tmp_path, capsys):
     assert "3 routes paired" in out and "1 route(s) only in base, not compared: RouteScenario_9_rep0" in out
     assert "DS         56.67   80.00  +23.33" in out and "not resolved" in out
     assert (tmp_path / "t.csv").read_text().count("\n") == 4
+
+
+def test_same_id_other_scenario_and_other_world_are_named(tmp_path, capsys):
+    base = write_eval(tmp_path / "a", [make_record(1, "Accident", 50.0), make_record(2, "Accident", 50.0)])
+    other = write_eval(tmp_path / "b", [make_record(1, "Accident", 60.0), make_record(2, "HardBreakRoute", 50.0)])
+    with pytest.raises(ResultsError, match="RouteScenario_2_rep0 is Accident in .* but HardBreakRoute"):
+        pair(base, other)
+    assert main([str(base), str(other)]) == 2
+    other = write_eval(tmp_path / "c", [make_record(1, "Accident", 60.0)])
+    for d, hz in ((base, 10.0), (other, 20.0)):
+        (d / "evaluate.json").write_text(json.dumps({"sim": {"hz": hz, "substeps": 2}, "max_steps": None}))
+    assert main([str(base), str(other)]) == 0
+    assert "note: driven in different worlds (sim.hz: 10.0 -> 20.0)" in capsys.readouterr().out
 
 
 def test_no_common_route_is_an_error(tmp_path, capsys):

@@ -28,6 +28,7 @@ from deepsight.data.clips import _cached_anno
 class AnnoTiming:
     frames: int = 0
     boxes: int = 0
+    bad_frames: int = 0  # refused by `anno` (the clips' audit names them): counted, not timed
     cold_s: float = 0.0
     warm_s: float = 0.0
     convert_s: float = 0.0
@@ -42,6 +43,7 @@ def time_clip(clip: Bench2DriveClip, tm: AnnoTiming) -> None:
     clock = time.perf_counter
     audit = clip.scanned()
     frames = [f for f in range(clip.frames) if f not in audit.bad_frames]
+    tm.bad_frames += clip.frames - len(frames)
     for f in frames:
         _cached_anno.cache_clear()
         t0 = clock()
@@ -75,7 +77,8 @@ def main(argv: list[str] | None = None) -> AnnoTiming:
         for c in clips:
             time_clip(c, tm)
     cold = tm.us(tm.cold_s)
-    print(f"{len(clips)} clip(s), {tm.frames} frame reads, {tm.boxes / max(tm.frames, 1):.1f} boxes per frame")
+    print(f"{len(clips)} clip(s), {tm.frames} frame reads, {tm.boxes / max(tm.frames, 1):.1f} boxes per frame"
+          + (f"; {tm.bad_frames} reads of bad frames not timed (see the clips' audit)" if tm.bad_frames else ""))
     for label, s in (("(a) cold read + convert", tm.cold_s), ("(b) warm: cached raw + convert", tm.warm_s),
                      ("(c) conversion alone", tm.convert_s)):
         us = tm.us(s)

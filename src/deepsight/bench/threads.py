@@ -97,7 +97,12 @@ def main(argv: list[str] | None = None) -> dict[tuple[int, str, str], float]:
     works = a.work.split(",")
     if bad := [w for w in works if w not in WORKS]:
         ap.error(f"--work {bad}: known {list(WORKS)}")
-    loads = [int(x) for x in a.loads.split(",")]
+    try:
+        loads = [int(x) for x in a.loads.split(",")]
+    except ValueError:
+        ap.error(f"--loads {a.loads!r}: a comma list of whole numbers")
+    if a.steps < 1 or min(loads) < 0:
+        ap.error("--steps must be >= 1 and --loads >= 0")
     print(f"{os.cpu_count()} cores; {a.steps} timed steps per setting; load = busy one-thread processes beside it")
     print(f"{'work':9s} {'load':>4s} {'setting':>18s} {'threads':>7s} {'steps/s':>8s} {'x default':>9s}")
     out: dict[tuple[int, str, str], float] = {}

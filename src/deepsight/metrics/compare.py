@@ -19,6 +19,7 @@ reports' per-seed tables).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +30,7 @@ from scipy import stats
 
 from deepsight.metrics.bench2drive import ResultsError, compute_metrics, load_results
 
-FIGURES = {"DS": "driving_score", "RC": "route_completion", "success": "success"}
+FIGURES = ("DS", "RC", "success")
 
 
 @dataclass
@@ -53,10 +54,35 @@ def route_scores(path: str | Path) -> pd.DataFrame:
 
 
 def pair(base: str | Path, other: str | Path) -> Paired:
+    """Pair by route id; one id with two scenario types is not the same route: an error naming it."""
     a, b = route_scores(base), route_scores(other)
-    t = a.merge(b, on=["route_id", "scenario"], how="inner", suffixes=("_base", "_other"))
+    t = a.merge(b, on="route_id", how="inner", suffixes=("_base", "_other"))
+    clash = t[t.scenario_base != t.scenario_other]
+    if len(clash):
+        r = clash.iloc[0]
+        raise ResultsError(f"{r.route_id} is {r.scenario_base} in {base} but {r.scenario_other} in {other} "
+                           f"({len(clash)} such route(s)): not evaluations of the same routes")
+    t = t.drop(columns="scenario_other").rename(columns={"scenario_base": "scenario"})
     return Paired(t.sort_values("route_id").reset_index(drop=True),
                   sorted(set(a.route_id) - set(b.route_id)), sorted(set(b.route_id) - set(a.route_id)))
+
+
+def sim_differences(base: str | Path, other: str | Path) -> list[str]:
+    """The world settings (evaluate.json `sim`, `max_steps`) in which two evaluation folders
+    differ: the same route ids then need not mean the same drive. Empty when either folder
+    has no evaluate.json (a results file from elsewhere)."""
+    recs = []
+    for p in (Path(base), Path(other)):
+        f = p / "evaluate.json"
+        if not f.is_file():
+            return []
+        try:
+            d = json.loads(f.read_text())
+        except ValueError as e:
+            raise ResultsError(f"{f}: unreadable evaluation record ({e})") from e
+        recs.append({**{f"sim.{k}": v for k, v in (d.get("sim") or {}).items()}, "max_steps": d.get("max_steps")})
+    return [f"{k}: {recs[0].get(k)!r} -> {recs[1].get(k)!r}" for k in sorted(set(recs[0]) | set(recs[1]))
+            if recs[0].get(k) != recs[1].get(k)]
 
 
 def difference(base: pd.Series, other: pd.Series) -> dict[str, float]:
@@ -90,10 +116,13 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     try:
         p = pair(a.base, a.other)
+        sim = sim_differences(a.base, a.other)
     except ResultsError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{a.other} against {a.base}: {len(p.table)} routes paired")
+    if sim:
+        print(f"  note: driven in different worlds ({'; '.join(sim)})")
     for side, ids in (("only in base", p.only_base), ("only in other", p.only_other)):
         if ids:
             print(f"  {len(ids)} route(s) {side}, not compared: {', '.join(ids[:10])}{' ...' if len(ids) > 10 else ''}")
