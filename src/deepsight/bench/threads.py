@@ -14,8 +14,9 @@ when torch loads it, hence a child per setting. Ratios are against libgomp's def
 cores (what torch does unless told) at the same load, measured in the same command.
 
 Why it matters: a spinning thread whose partner was descheduled burns its core until the
-partner runs again, so two-thread runs collapse when the cores are shared (DINO pretraining
-beside a 2-worker collection: 0.25 against 1.5 steps/s on one thread). Alone, spinning is
+partner runs again, so two-thread runs collapse when the cores are shared (measured here
+with `--steps 6` on 2 cores, two busy processes beside it: DINO pretraining 0.08 steps/s with
+the default against 1.33 on one thread; 3.87 alone). Alone, spinning is
 worth 25-35 %, so the workbench keeps libgomp's default; the README gives the figures and
 what to set beside other work. Parallel sweep jobs share the cores out themselves
 (`deepsight.sweep.job_threads`).
