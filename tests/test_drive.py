@@ -332,3 +332,37 @@ def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_pat
     assert 0.0 <= r["positive_share"] <= 1.0
     for k in ("train_balanced_accuracy", "test_balanced_accuracy"):  # nan when a split holds one class only
         assert np.isnan(r[k]) or 0.0 <= r[k] <= 1.0
+
+
+def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, monkeypatch):
+    """agent.speed=head: every replan's plan is the generated path re-timed to the head's
+    speed (logged as head_speed), and the run's own validation scores the head; a run
+    without the head is refused, naming the key."""
+    from deepsight.drive.agent import retime
+
+    runs = tmp_path_factory.mktemp("speed_head") / "runs"
+    path = np.array([[1.0, 0.0], [2.0, 0.5], [3.0, 1.0], [4.0, 1.5]], np.float32)
+    original = DeepSightModel.predict
+
+    def well_formed(self, *args, **kw):  # a 4-step model's own tokens may not parse: give it a path
+        preds = original(self, *args, **kw)
+        for p in preds:
+            p.ok, p.reason, p.waypoints = True, None, path.copy()
+        return preds
+
+    with one_thread():
+        rec = train_run(runs, sim_clips, "no_wm_no_cot", "model.speed_head=true")
+        assert rec["metrics"]["val/loss_speed"] > 0 and rec["metrics"]["val/speed_mae_head"] >= 0
+        monkeypatch.setattr(DeepSightModel, "predict", well_formed)
+        out = runs.parent / "eval"
+        evaluate_agent(partial(DeepSightAgent, run=str(runs / "no_wm_no_cot"), speed="head"), [ROUTE], out,
+                       workers=1, max_steps=10, progress=False)
+    preds = [json.loads(x) for x in predictions_path(out, ROUTE).read_text().splitlines()]
+    assert len(preds) == 2
+    for p in preds:
+        assert p["head_speed"] > 0
+        assert np.array(p["waypoints"]) == pytest.approx(retime(path, p["head_speed"], 0.5), abs=2e-3)
+    with pytest.raises(ValueError, match="model.speed_head"):
+        DeepSightAgent(run=str(trained), speed="head")
+    with pytest.raises(ValueError, match="agent.speed='fast'"):
+        DeepSightAgent(run=str(trained), speed="fast")

@@ -13,3 +13,6 @@ constrained: true   # grammar-constrained greedy decoding
 # +agent.subcell=R reads each waypoint as the probability-weighted mean of the cells within
 # R cells of the greedy token (ActionTokenizer.refine) instead of the cell centre: the grid's
 # 0.5 m cells otherwise round a small lateral correction to 0; absent (0) for the same reason
+# +agent.speed=head|min drives the plan's path at the run's target-speed head's speed (or
+# the slower of head and plan); needs a run trained with model.speed_head=true. Absent
+# (plan: the waypoints as generated) for the same reason

@@ -14,6 +14,7 @@ import torch
 from deepsight.conventions import constant_velocity
 from deepsight.metrics.open_loop import collision_flags, l2_errors
 from deepsight.metrics.validation import OpenLoopValidation
+from deepsight.model.deepsight import plan_speed
 
 
 @dataclass
@@ -89,6 +90,13 @@ class DeepSightLitModule(L.LightningModule):
         for p in preds:
             if not p.ok:
                 self.decode_failures[p.reason] = self.decode_failures.get(p.reason, 0) + 1
+        if preds[0].speed is not None:  # model.speed_head: its speed and the plan's against the label's
+            dt = self.model.cfg.actions.dt
+            label = plan_speed(batch.waypoints.detach().float().cpu(), dt)
+            head = torch.tensor([p.speed for p in preds])
+            self.log("val/speed_mae_head", (head - label).abs().mean(), batch_size=bs, sync_dist=True)
+            self.log("val/speed_mae_plan", (plan_speed(torch.from_numpy(pred).float(), dt) - label).abs().mean(),
+                     batch_size=bs, sync_dist=True)
 
     def on_validation_epoch_end(self) -> None:
         if not self.val_open_loop.update_count:

@@ -73,7 +73,10 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "data.speed_dropout": (0.0, "stride"),  # 2026-12-18: the ego's motion always shown before
     # 2026-12-18: the model group's schema (ModelConfig) adds the prompt, fixed until then
     "model.prompt": ("Drive: predict the future world, reason if needed, then plan 4 waypoints.", "backbone"),
-    "loss.traj_first": (1.0, "traj_sigma"),  # 2026-12-17: every trajectory token weighed alike before
+    "loss.traj_first": (1.0, "traj_sigma"),
+    "model.speed_head": (False, "backbone"),  # 2026-12-22: the target-speed head (none before)
+    "model.speed_max": (24, "backbone"),
+    "loss.speed": (1.0, "traj_sigma"),  # 2026-12-17: every trajectory token weighed alike before
     # 2026-12-18: downloaded Bench2Drive sets read in their own format; every clip of the folder, no skipping
     "data.format": ("embedded", "stride"),
     "data.split_file": (None, "stride"),

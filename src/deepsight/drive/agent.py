@@ -17,6 +17,11 @@ follower always gets positions 0.5 s apart starting at the ego.
 around the greedy token (`ActionTokenizer.refine`): the tokens, and so the decisions, are
 the greedy ones; only the points get finer than the 0.5 m grid.
 
+`speed`: what sets the plan's speed along its path. "plan" (default): the waypoints as
+generated. "head": the run's target-speed head (`model.speed_head`; TCP and TransFuser++
+drive their longitudinal control by such a head): the plan's path, re-timed to the head's
+speed (`retime`). "min": the slower of the two, so either can brake.
+
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted
 and reported with its reason. `finish()` returns the route's per-replan log
@@ -31,12 +36,14 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import numpy as np
 import torch
 
 from deepsight.data.samples import SampleBuilder, SampleKey
 from deepsight.drive.live import LiveFrames, LiveVision
 from deepsight.model.run import load_run
 from deepsight.sim.agents import HeldPlan
+from deepsight.sim.controller import aim_point, desired_speed
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.state import MapGeometry, Observation, Trajectory
 
@@ -46,6 +53,14 @@ FALLBACK = "constant velocity straight ahead at the current speed"
 # agent.cot: the run decides when to think (adaptive), or its CoT span is forced closed
 # (never) or open (always): a diagnostic of what the CoT does to the plan, not a paper row
 COT_MODES: dict[str, bool | None] = {"adaptive": None, "never": False, "always": True}
+SPEED_MODES = ("plan", "head", "min")
+
+
+def retime(plan: np.ndarray, speed: float, dt: float) -> np.ndarray:
+    """The plan's path [A, 2] driven at `speed` m/s: the points speed * dt * k (k = 1..A)
+    metres along [origin, plan...], extrapolated past its end (straight ahead when the
+    plan stays at the origin)."""
+    return np.stack([aim_point(plan, max(speed, 0.0) * dt * k) for k in range(1, len(plan) + 1)])
 
 
 class DeepSightAgent:
@@ -54,7 +69,8 @@ class DeepSightAgent:
     name = "deepsight"
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
-                 threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0):
+                 threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0,
+                 speed: str = "plan"):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -65,10 +81,16 @@ class DeepSightAgent:
         if int(subcell) != subcell or subcell < 0:
             raise ValueError(f"agent.subcell={subcell!r}: must be a whole number of cells >= 0 (0 = cell centres)")
         self.subcell = int(subcell)
+        if speed not in SPEED_MODES:
+            raise ValueError(f"agent.speed={speed!r}: must be one of {SPEED_MODES}")
+        self.speed_mode = speed
         if threads:
             torch.set_num_threads(int(threads))
         self.loaded = load_run(run, checkpoint)
         self.model, self.processor = self.loaded.model, self.loaded.processor
+        if speed != "plan" and not self.model.cfg.model.speed_head:
+            raise ValueError(f"agent.speed={speed}: the run {run} has no target-speed head (train it with "
+                             "model.speed_head=true)")
         inp = self.loaded.inputs
         self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
         self.jpeg_quality = inp.get("jpeg_quality")
@@ -113,12 +135,17 @@ class DeepSightAgent:
             self.failures[pred.reason] = self.failures.get(pred.reason, 0) + 1
         if pred.cot is not None:
             self.cot_fired += 1
-        self.held.set(pred.waypoints, obs)
+        plan = pred.waypoints
+        if self.speed_mode != "plan" and pred.ok:
+            v = pred.speed if self.speed_mode == "head" else min(pred.speed, desired_speed(plan, self.dt))
+            plan = retime(plan, v, self.dt)
+        self.held.set(plan, obs)
         self.log.append({"frame": t, "t": round(obs.t, 3), "speed": round(float(sample["speed"]), 3),
                          "target_point": [round(float(v), 3) for v in sample["target_point"]],
                          "command": int(sample["command"]),
                          "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in self.held.plan],
                          "ok": bool(pred.ok), "reason": pred.reason, "cot": pred.cot,
+                         "head_speed": None if pred.speed is None else round(pred.speed, 3),
                          "cot_truncated": bool(pred.cot_truncated), "world_error": None,
                          "latency_s": round(t2 - t0, 5),
                          "latency_parts_s": {k: round(v, 5) for k, v in parts.items()}})
@@ -133,7 +160,7 @@ class DeepSightAgent:
         """The route's log and counters (the evaluator writes predictions.jsonl, agent.json)."""
         n = len(self.log)
         return {
-            "agent": self.name, "run": str(self.loaded.run_dir or self.loaded.checkpoint),
+            "agent": self.name, "run": str(self.loaded.run_dir or self.loaded.checkpoint), "speed": self.speed_mode,
             "checkpoint": str(self.loaded.checkpoint), "replan_hz": self.replan_hz, "replans": n,
             "decode_failures": dict(self.failures), "fallback": FALLBACK, "cot_fired": self.cot_fired,
             "latency_parts_s": {k: v / max(n, 1) for k, v in self.parts.items()},

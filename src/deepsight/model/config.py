@@ -80,6 +80,15 @@ class ModelConfig:
     # `cot.enabled` (train.model_config), never in the model group (its schema leaves it out)
     cot: bool = True
     max_cot_tokens: int = 48  # teacher-forced CoT is cut here (counted); generation stops here
+    # A target-speed head (not in the paper; TCP's and TransFuser++'s answer to inertia): a
+    # linear layer on the prompt's last hidden state, classifying the speed the label plan
+    # asks of the follower (its mean speed over the 2 s) into 1 m/s bins 0 .. speed_max,
+    # trained with two-hot cross-entropy (loss.speed); its expected value is
+    # Prediction.speed, which `agent.speed=head|min` drives by. The decision to brake is
+    # then one sharp classification, not the small difference between two 0.5 m cells of
+    # the first waypoint token.
+    speed_head: bool = False
+    speed_max: int = 24  # m/s, the last bin (speeds above it count as it)
     # A training option, not part of the network: with a frozen tower, read its outputs
     # from disk (deepsight.data.vision_cache) instead of recomputing them every step
     cache_vision: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off (too large to keep)
@@ -101,6 +110,8 @@ class ModelConfig:
                                   "(patch 14 x spatial merge 2)")
         if not 0 <= self.history_frames <= 4:
             raise ConfigError(f"model.history_frames={self.history_frames}: expected 0..4")
+        if self.speed_max < 1:
+            raise ConfigError(f"model.speed_max={self.speed_max}: must be >= 1 m/s")
         if self.max_cot_tokens < 1:
             raise ConfigError(f"model.max_cot_tokens={self.max_cot_tokens}: must be >= 1")
         if self.tiny_hidden % self.tiny_heads or (self.tiny_hidden // self.tiny_heads) % 16:
@@ -219,11 +230,14 @@ class LossWeights:
     (1 = a plain mean; not in the paper). Teacher-forced, the later waypoints see the
     labelled first one and only extend it, so the first generated token makes the
     decision (brake or go on) and, at weight 1, carries a quarter of the loss.
+
+    `speed` weighs the target-speed head's loss (`model.speed_head`; no effect without it).
     """
 
     traj: float = 1.0
     cot: float = 1.0
     world: float = 1.0
+    speed: float = 1.0
     traj_sigma: float = 0.0
     traj_first: float = 1.0
 

@@ -10,14 +10,16 @@ query positions. From the last hidden states:
 - features mode: F = world_head(h at the queries) [B, F, T, D], L_world = MSE(F, F_gt) (Eq. 2);
 - codes mode (the FSDrive-style VQ baseline): code tokens are vocabulary, teacher-forced
   in training and generated one by one at inference, L_world = CE over them;
-- CoT and trajectory: LM cross-entropy over their tokens (Sec. 3.4).
+- CoT and trajectory: LM cross-entropy over their tokens (Sec. 3.4);
+- with model.speed_head (not in the paper): a linear head on h at the prompt's last token
+  classifies the label plan's mean speed (two-hot over 1 m/s bins), L_speed = CE.
 
 The world switch (features, codes, none) acts through one object, `self.world`
 (`deepsight.model.world_objective`): its prompt tokens, embedding writes, loss and
 generated span; this module holds no branch on the mode.
 
-L = lambda_traj L_traj + lambda_cot L_cot + lambda_world L_world (Eq. 5), each term also
-returned alone. `predict` prefills once and decodes greedily with the KV cache, following
+L = lambda_traj L_traj + lambda_cot L_cot + lambda_world L_world (Eq. 5) (+ lambda_speed
+L_speed), each term also returned alone. `predict` prefills once and decodes greedily with the KV cache, following
 the grammar [codes] [CoT or placeholder] actions end (see `_grammar`).
 
 Module paths inside the backbone: `vlm.model.visual` (the vision tower, frozen),
@@ -165,6 +167,25 @@ def init_action_embeddings(vlm: Qwen2_5_VLForConditionalGeneration, ids: TokenId
             w[rows] = fourier_action_embeddings(actions, w.shape[1], std).to(w.dtype)
 
 
+def plan_speed(waypoints: torch.Tensor, dt: float) -> torch.Tensor:
+    """Mean speed [B] (m/s) of plans [B, A, 2] that start at the ego: what the follower
+    drives at (deepsight.sim.controller.desired_speed, batched)."""
+    pts = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints], 1)
+    return pts.diff(dim=1).norm(dim=-1).mean(1) / dt
+
+
+def two_hot(v: torch.Tensor, bins: int) -> torch.Tensor:
+    """Speeds [B] -> targets [B, bins + 1] over 1 m/s bins 0 .. bins: the two bins around
+    each value, weighted so that the expected value is the speed (clamped to the range)."""
+    v = v.clamp(0, bins)
+    lo = v.floor().long().clamp(max=bins - 1)
+    hi_w = v - lo
+    out = torch.zeros(v.shape[0], bins + 1, device=v.device)
+    out.scatter_(1, lo[:, None], (1 - hi_w)[:, None])
+    out.scatter_add_(1, lo[:, None] + 1, hi_w[:, None])
+    return out
+
+
 # -- outputs ----------------------------------------------------------------------------
 @dataclass
 class DeepSightOutput:
@@ -174,6 +195,7 @@ class DeepSightOutput:
     cot_logits: torch.Tensor | None  # [N_cot, V] logits at the CoT targets (batch order)
     world_pred: torch.Tensor | None  # [B, F, T, D] features mode
     code_logits: torch.Tensor | None  # [B, F*T, codebook] codes mode
+    speed_logits: torch.Tensor | None = None  # [B, speed_max + 1] (model.speed_head)
 
 
 @dataclass
@@ -186,6 +208,7 @@ class Prediction:
     codes: torch.Tensor | None  # [F, T] generated code indices, -1 where not a code (codes mode)
     tokens: list[int] = field(default_factory=list)  # every token after the prompt, forced ones too
     cot_truncated: bool = False  # the CoT hit max_cot_tokens and was closed by force
+    speed: float | None = None  # m/s, the speed head's expected value (model.speed_head)
 
 
 @dataclass
@@ -241,6 +264,8 @@ class DeepSightModel(nn.Module):
         if cfg.model.freeze_vision:
             self.vlm.model.visual.requires_grad_(False)
             self.vlm.model.visual.eval()
+        if cfg.model.speed_head:
+            self.speed_head = nn.Linear(hidden, cfg.model.speed_max + 1).to(vlm.dtype)
         if cfg.model.gradient_checkpointing:  # recompute LLM layer activations in backward (3B)
             kwargs = {"use_reentrant": False}
             if hasattr(self.vlm, "activation_checkpointing_enable"):  # transformers >= 5.x's new name
@@ -372,10 +397,27 @@ class DeepSightModel(nn.Module):
                                                               logits, ce, kind)
         if world_loss is not None:
             losses["world"] = world_loss
+        speed_logits = None
+        if self.cfg.model.speed_head:
+            if batch.waypoints is None:
+                raise ValueError("model.speed_head needs the batch's label waypoints (processor(samples, targets=True))")
+            L = batch.input_ids.shape[1]
+            last = L - batch.attention_mask.sum(1) + batch.prompt_lengths - 1  # [B] the prompt's last token
+            speed_logits = self.speed_head(h[torch.arange(B, device=h.device), last]).float()  # [B, S]
+            q = two_hot(plan_speed(batch.waypoints.float(), self.cfg.actions.dt), self.cfg.model.speed_max)
+            losses["speed"] = -(q * speed_logits.log_softmax(-1)).sum(-1).mean()
         lw = self.cfg.loss
-        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world}
+        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed}
         loss = sum(weight[k] * v for k, v in losses.items())
-        return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits)
+        return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits)
+
+    def _speed(self, h_last: torch.Tensor) -> list[float | None]:
+        """The speed head's expected value (m/s) from the prompt's last hidden states [B, H]."""
+        if not self.cfg.model.speed_head:
+            return [None] * h_last.shape[0]
+        p = self.speed_head(h_last).float().softmax(-1)  # [B, S]
+        v = p @ torch.arange(p.shape[1], dtype=p.dtype, device=p.device)
+        return [float(x) for x in v]
 
     def _soft_action_targets(self, index: torch.Tensor) -> torch.Tensor:
         """Soft labels [N, K] for action-token indices [N] (0-based in the action block):
@@ -504,6 +546,7 @@ class DeepSightModel(nn.Module):
         t1 = time.perf_counter()
         steps = 0
         world = self.world.read(self, d.hidden, d.prompt_ids)  # [B, F, T, D] (features) or None
+        speeds = self._speed(d.hidden[:, -1])  # left-padded prompts: the last column is each one's end
         grammars = [self._grammar(constrained, force_cot) for _ in range(B)]
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
@@ -550,9 +593,12 @@ class DeepSightModel(nn.Module):
             steps += 1
         if timing is not None:
             timing.update(prefill=t1 - t0, decode=time.perf_counter() - t1, decode_steps=float(steps))
-        return [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b],
-                             action_probs[b] if subcell else None, subcell)
-                for b in range(B)]
+        preds = [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b],
+                              action_probs[b] if subcell else None, subcell)
+                 for b in range(B)]
+        for p, v in zip(preds, speeds, strict=True):
+            p.speed = v
+        return preds
 
     def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None,
                 action_probs: list[np.ndarray] | None = None, subcell: int = 0) -> Prediction:
