@@ -77,3 +77,64 @@ def test_retime_drives_the_plans_path_at_the_given_speed():
     assert desired_speed(straight, 0.5) == pytest.approx(6.0)  # extrapolated past the plan's end
     assert retime(plan, 0.0, 0.5) == pytest.approx(np.zeros((4, 2)))  # the head brakes: the plan holds
     assert retime(np.zeros((4, 2)), 2.0, 0.5) == pytest.approx(np.array([[1.0, 0], [2, 0], [3, 0], [4, 0]]))
+
+
+def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
+    from deepsight.model.processor import SampleError
+
+    torch.manual_seed(0)
+    model = tiny_model(tmp_path, world="none", cot=False, hazard_head=True, loss=LossWeights(hazard=2.0))
+    proc = model.make_processor()
+    samples = [make_sample(i, model.cfg) for i in range(3)]
+    with pytest.raises(SampleError, match="key 'hazards' missing"):
+        proc(samples)
+    flags = [np.array([1, 0], np.float32), np.array([0, 1], np.float32), np.array([0, 0], np.float32)]
+    b = proc([{**s, "hazards": f} for s, f in zip(samples, flags, strict=True)])
+    out = model(b)
+    assert set(out.losses) == {"traj", "hazard"}
+    assert torch.allclose(out.loss, out.losses["traj"] + 2.0 * out.losses["hazard"])
+    # the loss is BCE of the head at the prompt's last token against the flags
+    logits = model.hazard_head(torch.zeros(1, model.hazard_head.in_features))
+    assert logits.shape == (1, 2) and float(out.losses["hazard"]) > 0
+
+
+def test_samples_carry_the_annotations_hazard_flags(sim_clips):
+    from deepsight.data.clips import find_clips
+    from deepsight.data.samples import SampleBuilder, SampleKey
+    from deepsight.data.scene_facts import HAZARD_AHEAD_M, LIGHT_AHEAD_M, agent_ahead, red_light
+
+    clips = find_clips(sim_clips).clips
+    b = SampleBuilder(clips, ["rgb_front"], load_images=False, hazards=True, pad_history=True)
+    seen = set()
+    for c in range(len(clips)):
+        for f in range(0, 60, 5):
+            s = b(SampleKey(c, f))
+            want = [agent_ahead(clips[c], f, HAZARD_AHEAD_M), red_light(clips[c], f, LIGHT_AHEAD_M) is True]
+            assert s["hazards"].tolist() == [float(w) for w in want]
+            seen.add(tuple(want))
+    assert "hazards" not in SampleBuilder(clips, ["rgb_front"], load_images=False, pad_history=True)(SampleKey(0, 10))
+    assert seen  # (the fixture's two short routes show no hazard: the flags' values are checked below)
+
+
+class _Anno:
+    def __init__(self, boxes: list[dict]):
+        self.boxes = boxes
+
+    def anno(self, frame: int) -> dict:
+        return {"bounding_boxes": self.boxes}
+
+
+@pytest.mark.parametrize("other,want", [
+    ({"class": "vehicle", "location": [10.0, 0.5, 0]}, [1.0, 0.0]),  # in the lane, 10 m ahead
+    ({"class": "vehicle", "location": [20.0, 0.0, 0]}, [0.0, 0.0]),  # beyond 15 m
+    ({"class": "walker", "location": [8.0, 3.0, 0]}, [0.0, 0.0]),  # beside the lane
+    ({"class": "traffic_light", "location": [20.0, 0, 0], "affects_ego": True, "distance": 20.0, "state": "red"},
+     [0.0, 1.0]),
+    ({"class": "traffic_light", "location": [20.0, 0, 0], "affects_ego": True, "distance": 20.0, "state": "green"},
+     [0.0, 0.0]),
+])
+def test_hazard_flags_from_boxes(other, want):
+    from deepsight.data.scene_facts import hazards
+
+    ego = {"class": "ego_vehicle", "location": [0.0, 0.0, 0.0], "rotation": [0.0, 0.0, 0.0]}
+    assert hazards(_Anno([ego, other]), 0).tolist() == want

@@ -14,7 +14,9 @@ as a fraction of constant velocity's: a plan at 1.00 where the label brakes to 0
 driving. `first tf/cv` is the same fraction for the first waypoint the run generates
 (the 0.5 s one, or the 2 s one with actions.order=far_first), the mean of its token
 distribution when the run reads the sample with its labels (teacher-forced, CoT
-placeholder); `first label/cv` is that waypoint's label. Decoding is autoregressive, so
+placeholder); `first label/cv` is that waypoint's label. For a run with a target-speed
+head (`model.speed_head`), `head v/v0` is the head's speed as a fraction of the ego's,
+beside `label v/v0`, the label plan's mean speed (what the head is trained on). Decoding is autoregressive, so
 that token is the decision the later ones follow (n/a for the codes world, whose
 trajectory reads the generated codes). This separates "never learned it" (train split) from "does not generalise" (val,
 other), which closed-loop scores cannot. Up to --per-group samples per (source, split,
@@ -39,12 +41,13 @@ from deepsight.data.clips import find_clips
 from deepsight.data.datamodule import split_clips
 from deepsight.data.label_stats import clip_source, label_masks, show
 from deepsight.data.samples import SampleBuilder, index_samples
-from deepsight.drive.vision_probe import red_light
+from deepsight.data.scene_facts import red_light
+from deepsight.model.deepsight import plan_speed
 from deepsight.model.run import load_run
 
 CATEGORIES = ("brake", "hard_brake", "turn", "pull_away", "wait")
 COLUMNS = ["source", "split", "light", "category", "samples", "reproduced_%", "label/cv", "plan/cv",
-           "first label/cv", "first tf/cv"]
+           "first label/cv", "first tf/cv", "label v/v0", "head v/v0"]
 LIGHTS = {True: "red", False: "green", None: "none"}
 
 
@@ -97,12 +100,14 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
                 jobs.append((g, cat, idx[np.linspace(0, len(idx) - 1, min(per_group, len(idx))).astype(int)]))
     bar = tqdm(total=sum(len(j[2]) for j in jobs), desc="plans", unit="sample", disable=not progress)
     for g, cat, idx in jobs:
-        plans, first = [], []
+        plans, first, head = [], [], []
         for i in idx:
             sample = builder(keys[i])
             batch = loaded.processor([sample], targets=False)
             with torch.no_grad():
-                plans.append(np.asarray(loaded.model.predict(batch)[0].waypoints, float))
+                pred = loaded.model.predict(batch)[0]
+                plans.append(np.asarray(pred.waypoints, float))
+                head.append(pred.speed)
                 if cat in RATIOS:
                     first.append(first_token(loaded.model, loaded.processor, sample))
             bar.update(1)
@@ -116,7 +121,8 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
                      "reproduced_%": round(100 * float(got.mean()), 1),
                      "label/cv": round(float((wp[idx, -1, 0] / cv).mean()), 2) if cat in MOVING else None,
                      "plan/cv": round(float((plan[:, -1, 0] / cv).mean()), 2) if cat in MOVING else None,
-                     **_first_columns(first, wp[idx], speed[idx], loaded.model)})
+                     **_first_columns(first, wp[idx], speed[idx], loaded.model),
+                     **_speed_columns(head, wp[idx], speed[idx], loaded.model.cfg.actions.dt, cat)})
     bar.close()
     return pd.DataFrame(rows, columns=COLUMNS)
 
@@ -145,6 +151,15 @@ def _first_columns(first: list[float | None], labels: np.ndarray, speed: np.ndar
     cv = np.maximum(speed * a.dt * (k + 1), 1e-6)
     return {"first label/cv": round(float((labels[:, k, 0] / cv).mean()), 2),
             "first tf/cv": round(float((np.array(first) / cv).mean()), 2)}
+
+
+def _speed_columns(head: list[float | None], labels: np.ndarray, speed: np.ndarray, dt: float,
+                   cat: str) -> dict[str, float | None]:
+    if cat not in MOVING or any(v is None for v in head):
+        return {"label v/v0": None, "head v/v0": None}
+    v0 = np.maximum(speed, 1e-6)
+    label = plan_speed(torch.from_numpy(labels).float(), dt).numpy()
+    return {"label v/v0": round(float((label / v0).mean()), 2), "head v/v0": round(float((np.array(head) / v0).mean()), 2)}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

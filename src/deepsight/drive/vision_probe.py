@@ -24,36 +24,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from deepsight.data.clips import Clip, ClipError, find_clips
+from deepsight.data.clips import ClipError, find_clips
 from deepsight.data.samples import index_samples
+from deepsight.data.scene_facts import agent_ahead, red_light
 from deepsight.data.vision_cache import VisionFeatureCache
-from deepsight.geometry import to_ego
 from deepsight.model.run import load_run
-
-LANE_HALF_WIDTH = 1.6  # m either side of the ego's heading line
-
-
-def agent_ahead(clip: Clip, frame: int, ahead: float) -> bool:
-    """An annotated agent's centre in the ego lane between 2 m and `ahead` m ahead."""
-    a = clip.anno(frame)
-    ego = a["bounding_boxes"][0]
-    x, y, yaw = float(ego["location"][0]), float(ego["location"][1]), np.radians(float(ego["rotation"][2]))
-    boxes = [*a["bounding_boxes"][1:], *(a.get("static_props") or [])]
-    pts = np.array([b["location"][:2] for b in boxes if b.get("class") not in ("traffic_light", "traffic_sign")])
-    if not len(pts):
-        return False
-    e = to_ego(pts, x, y, yaw)
-    return bool(((e[:, 0] > 2.0) & (e[:, 0] < ahead) & (np.abs(e[:, 1]) < LANE_HALF_WIDTH)).any())
-
-
-def red_light(clip: Clip, frame: int, ahead: float) -> bool | None:
-    """The light that affects the ego within `ahead` m is red (True) or green (False);
-    None without one (or yellow)."""
-    for b in clip.anno(frame)["bounding_boxes"]:
-        if b.get("class") == "traffic_light" and b.get("affects_ego") and float(b.get("distance", 1e9)) <= ahead:
-            return {"red": True, "green": False}.get(str(b.get("state")))
-    return None
-
 
 TARGETS = {"agent": agent_ahead, "light": red_light}
 

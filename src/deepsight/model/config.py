@@ -89,6 +89,13 @@ class ModelConfig:
     # the first waypoint token.
     speed_head: bool = False
     speed_max: int = 24  # m/s, the last bin (speeds above it count as it)
+    # A hazard head (not in the paper; an auxiliary perception loss as in TCP's and
+    # TransFuser++'s auxiliary heads): two logits on the same hidden state, "an agent in the
+    # ego lane within 15 m" and "the ego's light is red within 25 m"
+    # (deepsight.data.scene_facts), trained with BCE (loss.hazard). The frozen tower's
+    # tokens carry both (the linear probe); the loss asks the LLM to carry them to the
+    # position where the plan and the speed head decide.
+    hazard_head: bool = False
     # A training option, not part of the network: with a frozen tower, read its outputs
     # from disk (deepsight.data.vision_cache) instead of recomputing them every step
     cache_vision: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off (too large to keep)
@@ -238,6 +245,7 @@ class LossWeights:
     cot: float = 1.0
     world: float = 1.0
     speed: float = 1.0
+    hazard: float = 1.0
     traj_sigma: float = 0.0
     traj_first: float = 1.0
 

@@ -12,7 +12,9 @@ query positions. From the last hidden states:
   in training and generated one by one at inference, L_world = CE over them;
 - CoT and trajectory: LM cross-entropy over their tokens (Sec. 3.4);
 - with model.speed_head (not in the paper): a linear head on h at the prompt's last token
-  classifies the label plan's mean speed (two-hot over 1 m/s bins), L_speed = CE.
+  classifies the label plan's mean speed (two-hot over 1 m/s bins), L_speed = CE;
+  with model.hazard_head, two logits there (an agent ahead in the lane, a red light),
+  L_hazard = BCE against the annotations' flags.
 
 The world switch (features, codes, none) acts through one object, `self.world`
 (`deepsight.model.world_objective`): its prompt tokens, embedding writes, loss and
@@ -266,6 +268,8 @@ class DeepSightModel(nn.Module):
             self.vlm.model.visual.eval()
         if cfg.model.speed_head:
             self.speed_head = nn.Linear(hidden, cfg.model.speed_max + 1).to(vlm.dtype)
+        if cfg.model.hazard_head:
+            self.hazard_head = nn.Linear(hidden, 2).to(vlm.dtype)
         if cfg.model.gradient_checkpointing:  # recompute LLM layer activations in backward (3B)
             kwargs = {"use_reentrant": False}
             if hasattr(self.vlm, "activation_checkpointing_enable"):  # transformers >= 5.x's new name
@@ -398,16 +402,22 @@ class DeepSightModel(nn.Module):
         if world_loss is not None:
             losses["world"] = world_loss
         speed_logits = None
+        L = batch.input_ids.shape[1]
+        last = L - batch.attention_mask.sum(1) + batch.prompt_lengths - 1  # [B] the prompt's last token
+        h_last = h[torch.arange(B, device=h.device), last]  # [B, H]: where the heads read
         if self.cfg.model.speed_head:
             if batch.waypoints is None:
                 raise ValueError("model.speed_head needs the batch's label waypoints (processor(samples, targets=True))")
-            L = batch.input_ids.shape[1]
-            last = L - batch.attention_mask.sum(1) + batch.prompt_lengths - 1  # [B] the prompt's last token
-            speed_logits = self.speed_head(h[torch.arange(B, device=h.device), last]).float()  # [B, S]
+            speed_logits = self.speed_head(h_last).float()  # [B, S]
             q = two_hot(plan_speed(batch.waypoints.float(), self.cfg.actions.dt), self.cfg.model.speed_max)
             losses["speed"] = -(q * speed_logits.log_softmax(-1)).sum(-1).mean()
+        if self.cfg.model.hazard_head:
+            if batch.hazards is None:
+                raise ValueError("model.hazard_head needs the batch's hazard flags (samples built with hazards=True)")
+            losses["hazard"] = F.binary_cross_entropy_with_logits(self.hazard_head(h_last).float(),
+                                                                  batch.hazards.float())
         lw = self.cfg.loss
-        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed}
+        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard}
         loss = sum(weight[k] * v for k, v in losses.items())
         return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits)
 
