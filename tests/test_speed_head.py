@@ -93,9 +93,10 @@ def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
     out = model(b)
     assert set(out.losses) == {"traj", "hazard"}
     assert torch.allclose(out.loss, out.losses["traj"] + 2.0 * out.losses["hazard"])
-    # the loss is BCE of the head at the prompt's last token against the flags
-    logits = model.hazard_head(torch.zeros(1, model.hazard_head.in_features))
-    assert logits.shape == (1, 2) and float(out.losses["hazard"]) > 0
+    # the loss is BCE of the head's logits against the flags
+    assert out.hazard_logits.shape == (3, 2)
+    want = torch.nn.functional.binary_cross_entropy_with_logits(out.hazard_logits, torch.from_numpy(np.stack(flags)))
+    assert float(out.losses["hazard"]) == pytest.approx(float(want))
 
 
 def test_samples_carry_the_annotations_hazard_flags(sim_clips):

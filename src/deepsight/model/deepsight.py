@@ -198,6 +198,7 @@ class DeepSightOutput:
     world_pred: torch.Tensor | None  # [B, F, T, D] features mode
     code_logits: torch.Tensor | None  # [B, F*T, codebook] codes mode
     speed_logits: torch.Tensor | None = None  # [B, speed_max + 1] (model.speed_head)
+    hazard_logits: torch.Tensor | None = None  # [B, 2] (model.hazard_head)
 
 
 @dataclass
@@ -401,7 +402,7 @@ class DeepSightModel(nn.Module):
                                                               logits, ce, kind)
         if world_loss is not None:
             losses["world"] = world_loss
-        speed_logits = None
+        speed_logits = hazard_logits = None
         L = batch.input_ids.shape[1]
         last = L - batch.attention_mask.sum(1) + batch.prompt_lengths - 1  # [B] the prompt's last token
         h_last = h[torch.arange(B, device=h.device), last]  # [B, H]: where the heads read
@@ -414,12 +415,13 @@ class DeepSightModel(nn.Module):
         if self.cfg.model.hazard_head:
             if batch.hazards is None:
                 raise ValueError("model.hazard_head needs the batch's hazard flags (samples built with hazards=True)")
-            losses["hazard"] = F.binary_cross_entropy_with_logits(self.hazard_head(h_last).float(),
-                                                                  batch.hazards.float())
+            hazard_logits = self.hazard_head(h_last).float()
+            losses["hazard"] = F.binary_cross_entropy_with_logits(hazard_logits, batch.hazards.float())
         lw = self.cfg.loss
         weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard}
         loss = sum(weight[k] * v for k, v in losses.items())
-        return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits)
+        return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits,
+                               hazard_logits)
 
     def _speed(self, h_last: torch.Tensor) -> list[float | None]:
         """The speed head's expected value (m/s) from the prompt's last hidden states [B, H]."""
