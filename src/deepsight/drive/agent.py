@@ -20,7 +20,8 @@ the greedy ones; only the points get finer than the 0.5 m grid.
 `speed`: what sets the plan's speed along its path. "plan" (default): the waypoints as
 generated. "head": the run's target-speed head (`model.speed_head`; TCP and TransFuser++
 drive their longitudinal control by such a head): the plan's path, re-timed to the head's
-speed (`retime`). "min": the slower of the two, so either can brake.
+speed (`retime`). "min": the slower of the two, so either can brake. A malformed
+generation keeps its fallback (below) whatever the head says.
 
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted

@@ -238,7 +238,8 @@ class LossWeights:
     labelled first one and only extend it, so the first generated token makes the
     decision (brake or go on) and, at weight 1, carries a quarter of the loss.
 
-    `speed` weighs the target-speed head's loss (`model.speed_head`; no effect without it).
+    `speed` and `hazard` weigh the target-speed and hazard heads' losses (`model.speed_head`,
+    `model.hazard_head`; no effect without them).
     """
 
     traj: float = 1.0

@@ -21,7 +21,7 @@ The world switch (features, codes, none) acts through one object, `self.world`
 generated span; this module holds no branch on the mode.
 
 L = lambda_traj L_traj + lambda_cot L_cot + lambda_world L_world (Eq. 5) (+ lambda_speed
-L_speed), each term also returned alone. `predict` prefills once and decodes greedily with the KV cache, following
+L_speed + lambda_hazard L_hazard), each term also returned alone. `predict` prefills once and decodes greedily with the KV cache, following
 the grammar [codes] [CoT or placeholder] actions end (see `_grammar`).
 
 Module paths inside the backbone: `vlm.model.visual` (the vision tower, frozen),
