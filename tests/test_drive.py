@@ -292,7 +292,8 @@ def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_pat
     """deepsight.drive.vision_probe: labels from the annotations, the run's own tokens, a
     held-out clip; with two clips one is held out (k % 5 == 0) and the other fitted."""
     from deepsight.data.scene_facts import agent_ahead, red_light
-    from deepsight.drive.vision_probe import balanced_accuracy, probe
+    from deepsight.drive.vision_probe import probe
+    from deepsight.metrics.validation import balanced_accuracy
 
     assert balanced_accuracy(np.array([1.0, -1.0, 2.0]), np.array([True, False, False])) == 0.75
     assert np.isnan(balanced_accuracy(np.array([1.0]), np.array([True])))
@@ -355,6 +356,7 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
         rec = train_run(runs, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true")
         assert rec["metrics"]["val/loss_speed"] > 0 and rec["metrics"]["val/speed_mae_head"] >= 0
         assert rec["metrics"]["val/loss_hazard"] > 0  # the training samples carry the hazard flags
+        assert {"val/hazard_bacc_agent_ahead", "val/hazard_bacc_red_light"} <= set(rec["metrics"])
         monkeypatch.setattr(DeepSightModel, "predict", well_formed)
         out = runs.parent / "eval"
         evaluate_agent(partial(DeepSightAgent, run=str(runs / "no_wm_no_cot"), speed="head"), [ROUTE], out,

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from deepsight.evaluate import drive
+from deepsight.geometry import plan_speed
 from deepsight.metrics.bench2drive import is_success
 from deepsight.sim.agents import ConstantSpeedAgent, ExpertAgent
-from deepsight.sim.controller import FollowerConfig, TrajectoryFollower, aim_point, desired_speed
+from deepsight.sim.controller import FollowerConfig, TrajectoryFollower, aim_point
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.scenarios import SCENARIOS
 from deepsight.sim.state import Trajectory
@@ -19,9 +20,9 @@ EXPERT_ACTIONS = ("follow_lane", "accelerate", "decelerate", "stop", "overtake_l
                   "lane_change_left", "lane_change_right")
 
 
-def test_desired_speed_and_aim_point() -> None:
+def test_plan_speed_and_aim_point() -> None:
     wps = np.array([[2.5, 0.0], [5.0, 0.0], [7.5, 0.0], [10.0, 0.0]])  # 5 m/s
-    assert desired_speed(wps) == pytest.approx(5.0)
+    assert float(plan_speed(wps)) == pytest.approx(5.0)
     assert np.allclose(aim_point(wps, 4.0), [4.0, 0.0])
     assert np.allclose(aim_point(wps, 12.0), [12.0, 0.0])  # extrapolated past the end
     assert np.allclose(aim_point(np.zeros((4, 2)), 4.0), [4.0, 0.0])  # standing: straight ahead

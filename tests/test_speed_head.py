@@ -8,17 +8,20 @@ import pytest
 import torch
 
 from deepsight.drive.agent import retime
+from deepsight.geometry import plan_speed
 from deepsight.model.config import LossWeights
-from deepsight.model.deepsight import plan_speed, two_hot
-from deepsight.sim.controller import desired_speed
+from deepsight.model.deepsight import two_hot
 from tests.test_model_common import make_sample, tiny_model
 
 
-def test_plan_speed_is_the_followers_desired_speed():
+def test_plan_speed_is_one_formula_for_torch_batches_and_numpy_plans():
     rng = np.random.default_rng(0)
     plans = rng.uniform(-5, 20, (6, 4, 2)).astype(np.float32)
-    got = plan_speed(torch.from_numpy(plans), 0.5).numpy()
-    assert got == pytest.approx([desired_speed(p, 0.5) for p in plans], rel=1e-5)
+    got = plan_speed(torch.from_numpy(plans), 0.5).numpy()  # the head's labels, batched
+    pts = np.concatenate([np.zeros((6, 1, 2)), plans], 1)
+    want = np.linalg.norm(np.diff(pts, axis=1), axis=-1).mean(1) / 0.5
+    assert got == pytest.approx(want, rel=1e-5)
+    assert [float(plan_speed(p, 0.5)) for p in plans] == pytest.approx(want, rel=1e-5)  # the follower's
 
 
 @pytest.mark.parametrize("v", [0.0, 0.3, 3.0, 7.75, 24.0, 30.0])
@@ -74,7 +77,7 @@ def test_retime_drives_the_plans_path_at_the_given_speed():
     out = retime(plan, 6.0, 0.5)  # 3 m per step: 3, 6, 9, 12 m along the path
     assert out == pytest.approx(np.array([[3.0, 0.0], [4.0, 2.0], [4.0, 5.0], [4.0, 8.0]]))
     straight = retime(np.array([[1.0, 1.0], [2.0, 2.0], [2.5, 2.5], [2.5, 2.5]]), 6.0, 0.5)
-    assert desired_speed(straight, 0.5) == pytest.approx(6.0)  # extrapolated past the plan's end
+    assert float(plan_speed(straight, 0.5)) == pytest.approx(6.0)  # extrapolated past the plan's end
     assert retime(plan, 0.0, 0.5) == pytest.approx(np.zeros((4, 2)))  # the head brakes: the plan holds
     assert retime(np.zeros((4, 2)), 2.0, 0.5) == pytest.approx(np.array([[1.0, 0], [2, 0], [3, 0], [4, 0]]))
 
@@ -139,3 +142,18 @@ def test_hazard_flags_from_boxes(other, want):
 
     ego = {"class": "ego_vehicle", "location": [0.0, 0.0, 0.0], "rotation": [0.0, 0.0, 0.0]}
     assert hazards(_Anno([ego, other]), 0).tolist() == want
+
+
+def test_hazard_validation_scores_balanced_accuracy_per_flag():
+    from deepsight.metrics.validation import HazardValidation
+
+    m = HazardValidation(("agent_ahead", "red_light"))
+    # agent: positives caught 1 of 2, negatives 2 of 2 -> 0.75; light: no positive -> nan
+    m.update(torch.tensor([[2.0, -1.0], [-0.5, 1.0]]), torch.tensor([[1.0, 0.0], [1.0, 0.0]]))
+    m.update(torch.tensor([[-3.0, -2.0], [-0.1, -4.0]]), torch.tensor([[0.0, 0.0], [0.0, 0.0]]))
+    got = m.compute()
+    assert got["agent_ahead"] == pytest.approx(0.75)
+    assert np.isnan(got["red_light"])
+    m.reset()
+    m.update(torch.tensor([[1.0, 1.0], [-1.0, -1.0]]), torch.tensor([[1.0, 1.0], [0.0, 0.0]]))
+    assert m.compute() == {"agent_ahead": 1.0, "red_light": 1.0}

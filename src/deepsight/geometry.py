@@ -26,6 +26,15 @@ def to_world(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
     return np.stack([x + p[..., 0] * c - p[..., 1] * s, y + p[..., 0] * s + p[..., 1] * c], axis=-1)
 
 
+def plan_speed(waypoints, dt: float = 0.5):
+    """Mean speed (m/s) of plans [..., A, 2] that start at the ego (the origin): the path
+    length of [origin, waypoints...] over A steps of dt. What the trajectory follower drives
+    at and what the target-speed head learns; numpy arrays and torch tensors alike."""
+    steps = waypoints[..., 1:, :] - waypoints[..., :-1, :]
+    length = (waypoints[..., 0, :] ** 2).sum(-1) ** 0.5 + ((steps**2).sum(-1) ** 0.5).sum(-1)
+    return length / (waypoints.shape[-2] * dt)
+
+
 def wrap_angle(a: float) -> float:
     """An angle in [-pi, pi) (highway-env lets headings run on past a full turn)."""
     return float((a + math.pi) % (2 * math.pi) - math.pi)

@@ -42,9 +42,10 @@ import torch
 
 from deepsight.data.samples import SampleBuilder, SampleKey
 from deepsight.drive.live import LiveFrames, LiveVision
+from deepsight.geometry import plan_speed
 from deepsight.model.run import load_run
 from deepsight.sim.agents import HeldPlan
-from deepsight.sim.controller import aim_point, desired_speed
+from deepsight.sim.controller import aim_point
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.state import MapGeometry, Observation, Trajectory
 
@@ -138,7 +139,7 @@ class DeepSightAgent:
             self.cot_fired += 1
         plan = pred.waypoints
         if self.speed_mode != "plan" and pred.ok:
-            v = pred.speed if self.speed_mode == "head" else min(pred.speed, desired_speed(plan, self.dt))
+            v = pred.speed if self.speed_mode == "head" else min(pred.speed, float(plan_speed(plan, self.dt)))
             plan = retime(plan, v, self.dt)
         self.held.set(plan, obs)
         self.log.append({"frame": t, "t": round(obs.t, 3), "speed": round(float(sample["speed"]), 3),

@@ -15,6 +15,12 @@ Each route gets one outcome, the first that applies:
   at rest; within `HOLD_M`);
 - `deviated`: left the route; `other`: any other failed status (named in `status`).
 
+`v_before`, `plan_v_before`, `head_v_before`: over the replans of the `BEFORE_S` before
+the first collision, the mean of the ego's speed, of the plan's speed (what the follower
+drives at, `deepsight.geometry.plan_speed`) and of the target-speed head's (`head_speed`,
+model.speed_head): did the policy slow down for what it hit? The summary gives their means
+over the routes with a collision.
+
 `rest_go_%` is the share of the replans at rest after the first collision whose plan
 goes (ends more than `GO_M` ahead): a plan that drives on into what it hit. Routes
 without a trace or predictions (another agent, an older folder) still get an outcome
@@ -34,17 +40,20 @@ import pandas as pd
 
 from deepsight.atomic import write_text_atomic
 from deepsight.data.label_stats import show
+from deepsight.geometry import plan_speed
 from deepsight.metrics.bench2drive import is_success, scenario_type
 from deepsight.sim.replay import ReplayError, find_routes, read_jsonl
 
 COLLISIONS = ("collisions_vehicle", "collisions_layout", "collisions_pedestrian")
 REST_MPS = 0.5  # below this the ego is at rest (as label_stats' standstill)
 GO_M, HOLD_M = 2.0, 0.5  # the 2 s waypoint's distance ahead that pulls away / holds
+BEFORE_S = 2.0  # the window before a first collision whose speeds the table reports
+SPEEDS_BEFORE = ("v_before", "plan_v_before", "head_v_before")
 OUTCOMES = ("success", "completed", "blocked_collision", "blocked_go", "blocked_creep", "blocked_hold",
             "blocked_unread", "deviated", "other")
 PLAN_KEYS = ("t", "speed", "waypoints")  # what each predictions.jsonl row must hold here
 COLUMNS = ["eval", "route_id", "scenario", "outcome", "status", "first_collision", "collision_t",
-           "rest_replans", "rest_go_%", "unread"]
+           *SPEEDS_BEFORE, "rest_replans", "rest_go_%", "unread"]
 
 
 def plan_kind(waypoints: Sequence[Sequence[float]]) -> str:
@@ -68,6 +77,16 @@ def _final_rest(preds: list[dict]) -> list[dict]:
     while start > 0 and float(preds[start - 1]["speed"]) < REST_MPS:
         start -= 1
     return preds[start:]
+
+
+def speeds_before(preds: list[dict], t_col: float | None, dt: float = 0.5) -> dict[str, float | None]:
+    """SPEEDS_BEFORE over the replans in [t_col - BEFORE_S, t_col] (None without any, or
+    without the head's speed for head_v_before)."""
+    before = [p for p in preds if t_col is not None and t_col - BEFORE_S <= float(p["t"]) <= t_col]
+    heads = [float(p["head_speed"]) for p in before if p.get("head_speed") is not None]
+    values = ([float(p["speed"]) for p in before],
+              [float(plan_speed(np.asarray(p["waypoints"], float).reshape(-1, 2), dt)) for p in before], heads)
+    return {k: round(float(np.mean(v)), 2) if v else None for k, v in zip(SPEEDS_BEFORE, values, strict=True)}
 
 
 def read_plans(path: Path) -> list[dict]:
@@ -111,7 +130,7 @@ def route_outcome(rec: dict[str, Any], metric_dir: Path) -> dict[str, Any]:
     else:
         outcome = "other"
     return {"route_id": rec["route_id"], "scenario": scenario_type(rec), "outcome": outcome, "status": status,
-            "first_collision": kind, "collision_t": t_col, "rest_replans": len(rest),
+            "first_collision": kind, "collision_t": t_col, **speeds_before(preds or [], t_col), "rest_replans": len(rest),
             "rest_go_%": round(100.0 * float(np.mean(go)), 1) if go else None, "unread": ",".join(unread)}
 
 
@@ -133,6 +152,8 @@ def summarise(table: pd.DataFrame) -> pd.DataFrame:
     rest, go = after.groupby("eval")["rest_replans"].sum(), after.assign(
         n_go=after["rest_replans"] * after["rest_go_%"].fillna(0) / 100).groupby("eval")["n_go"].sum()
     counts["rest_go_%"] = (100 * go / rest.where(rest > 0)).round(1).reindex(counts.index)
+    for k in SPEEDS_BEFORE:  # over the routes with a collision (and replans before it)
+        counts[k] = pd.to_numeric(table[k]).groupby(table["eval"]).mean().round(2).reindex(counts.index)
     counts["unread"] = table.groupby("eval")["unread"].apply(lambda s: int((s != "").sum()))
     return counts.reset_index()
 
@@ -153,7 +174,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.by_scenario:
         show(pd.crosstab([table["eval"], table["scenario"]], table["outcome"]).reset_index(), None)
     show(summarise(table), None, f"outcomes as in `python -m deepsight.drive.failures --help`; "
-                                  f"rest_go_%: replans at rest after a collision whose plan ends > {GO_M} m ahead")
+                                  f"rest_go_%: replans at rest after a collision whose plan ends > {GO_M} m ahead; "
+                                  f"*v_before: mean speeds (m/s) over the {BEFORE_S:g} s before a first collision")
     if a.csv:
         write_text_atomic(a.csv, table.to_csv(index=False))
         print(f"wrote {a.csv} (one row per route)")

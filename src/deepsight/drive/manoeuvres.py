@@ -42,7 +42,7 @@ from deepsight.data.datamodule import split_clips
 from deepsight.data.label_stats import clip_source, label_masks, show
 from deepsight.data.samples import SampleBuilder, index_samples
 from deepsight.data.scene_facts import red_light
-from deepsight.model.deepsight import plan_speed
+from deepsight.geometry import plan_speed
 from deepsight.model.run import load_run
 
 CATEGORIES = ("brake", "hard_brake", "turn", "pull_away", "wait")

@@ -28,16 +28,10 @@ from deepsight.data.clips import ClipError, find_clips
 from deepsight.data.samples import index_samples
 from deepsight.data.scene_facts import agent_ahead, red_light
 from deepsight.data.vision_cache import VisionFeatureCache
+from deepsight.metrics.validation import balanced_accuracy
 from deepsight.model.run import load_run
 
 TARGETS = {"agent": agent_ahead, "light": red_light}
-
-
-def balanced_accuracy(score: np.ndarray, y: np.ndarray) -> float:
-    """Mean of the true-positive and true-negative rates of `score > 0` (nan without both)."""
-    if y.all() or not y.any():
-        return float("nan")
-    return 0.5 * float((score[y] > 0).mean() + (score[~y] <= 0).mean())
 
 
 def probe(run: str | Path, clips_root: str | Path | None = None, ahead: float = 15.0, max_clips: int = 200,

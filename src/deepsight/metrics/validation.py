@@ -92,3 +92,33 @@ class OpenLoopValidation(Metric):
         out["decode_failures"] = float(self.failures)
         out["samples"] = float(len(l2))
         return out
+
+
+def balanced_accuracy(score: np.ndarray, y: np.ndarray) -> float:
+    """Mean of the true-positive and true-negative rates of `score > 0` (nan without both
+    classes): rare positives make plain accuracy flatter a detector that never fires."""
+    y = np.asarray(y, bool)
+    if y.all() or not y.any():
+        return float("nan")
+    return 0.5 * float((score[y] > 0).mean() + (score[~y] <= 0).mean())
+
+
+class HazardValidation(Metric):
+    """The hazard head's logits and flags [B, H]; `compute()` -> {flag name: balanced
+    accuracy at p = 0.5} over every rank's samples."""
+
+    full_state_update = False
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        super().__init__()
+        self.names = names
+        for name in ("logits", "flags"):
+            self.add_state(name, default=[], dist_reduce_fx="cat")
+
+    def update(self, logits: torch.Tensor, flags: torch.Tensor) -> None:
+        self.logits.append(logits.detach().float())
+        self.flags.append(flags.detach().float())
+
+    def compute(self) -> dict[str, float]:
+        logits, flags = _cat(self.logits), _cat(self.flags) > 0.5
+        return {n: balanced_accuracy(logits[:, i], flags[:, i]) for i, n in enumerate(self.names)}

@@ -48,6 +48,7 @@ from transformers import (
     Qwen2_5_VLForConditionalGeneration,
 )
 
+from deepsight.geometry import plan_speed
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig, ModelConfig
 from deepsight.model.processor import DeepSightProcessor, ModelBatch
@@ -167,13 +168,6 @@ def init_action_embeddings(vlm: Qwen2_5_VLForConditionalGeneration, ids: TokenId
         for w in {id(t): t for t in (vlm.get_input_embeddings().weight, vlm.lm_head.weight)}.values():
             std = float(w[: ids.action_first].float().std())
             w[rows] = fourier_action_embeddings(actions, w.shape[1], std).to(w.dtype)
-
-
-def plan_speed(waypoints: torch.Tensor, dt: float) -> torch.Tensor:
-    """Mean speed [B] (m/s) of plans [B, A, 2] that start at the ego: what the follower
-    drives at (deepsight.sim.controller.desired_speed, batched)."""
-    pts = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints], 1)
-    return pts.diff(dim=1).norm(dim=-1).mean(1) / dt
 
 
 def two_hot(v: torch.Tensor, bins: int) -> torch.Tensor:

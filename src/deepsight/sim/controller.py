@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deepsight.geometry import plan_speed
 from deepsight.sim.state import Control, Trajectory
 
 
@@ -65,12 +66,6 @@ class FollowerConfig:
     hz: float = 10.0
 
 
-def desired_speed(waypoints: np.ndarray, dt: float = 0.5) -> float:
-    """2 x mean spacing per 0.5 s of [origin, waypoints...] in m/s."""
-    pts = np.vstack([np.zeros((1, 2)), np.asarray(waypoints, float).reshape(-1, 2)])
-    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).mean() / dt)
-
-
 def aim_point(waypoints: np.ndarray, distance: float) -> np.ndarray:
     """The point `distance` metres along [origin, waypoints...] (extrapolated past the end)."""
     pts = np.vstack([np.zeros((1, 2)), np.asarray(waypoints, float).reshape(-1, 2)])
@@ -107,7 +102,7 @@ class TrajectoryFollower:
         wps = np.asarray(traj.waypoints, float).reshape(-1, 2)
         if len(wps) == 0:
             raise ValueError("a Trajectory needs at least one waypoint")
-        desired = desired_speed(wps, traj.dt)
+        desired = float(plan_speed(np.asarray(wps, float).reshape(-1, 2), traj.dt))
         # lateral: pure-pursuit wheel angle toward the aim point, through the PID
         ld = max(c.lookahead_m, c.lookahead_s * speed)
         aim = aim_point(wps, ld)
