@@ -19,6 +19,7 @@ png_compression: 1      # bev_semantic PNGs (lossless at any level; 1 is fast)
 # visits with its plan (anno `expert_plan`); null: the expert drives
 driver: null
 driver_agent: deepsight.drive.DeepSightAgent  # the agent class that loads and drives `driver`
+driver_args: {}         # its keyword arguments, e.g. driver_args.speed=head (a run with model.speed_head)
 # DAgger's gate (deepsight.sim.dagger.GateConfig): the expert takes over for takeover_s
 # after the driver's infractions and after stall_s at rest where the expert would go
 gate:

@@ -213,8 +213,16 @@ def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_
     gate = meta["driver"]["gate"]  # who drove each frame is on record
     assert gate["expert_steps"] + gate["learner_steps"] == 15 and gate["enabled"]
     assert len(read_anno(clip / "anno" / "00007.json.gz")["expert_plan"]) == 4
-    assert meta["driver"]["agent"] == "deepsight.drive.DeepSightAgent"
-    # collecting again through another agent class never counts that clip as done
+    assert meta["driver"]["agent"] == "deepsight.drive.DeepSightAgent" and meta["driver"]["args"] == {}
+    # collecting again with other arguments for the agent never counts that clip as done,
+    # and the arguments reach the agent (a bad one fails the route, naming it)
+    other = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
+                     f"driver={trained}", "+driver_args.speed=plan"])
+    assert other.written == 0 and len(other.failed) == 1 and "driver_args" in str(other.failed[0])
+    bad = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path / 'new'}",
+                   f"driver={trained}", "+driver_args.speed=fast"])
+    assert bad.written == 0 and "agent.speed='fast'" in bad.failed[0]["error"]
+    # or through another agent class
     again = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
                      f"driver={trained}", "driver_agent=deepsight.drive.probe.TokenisedExpert"])
     assert again.written == 0 and len(again.failed) == 1

@@ -4,12 +4,14 @@
 
     python -m deepsight.sim.collect ... noise.enabled=true        # DART: perturbed control, expert labels
     python -m deepsight.sim.collect ... driver=runs/train/full/seed0 # DAgger: a trained run drives
-                                                                     # (gate.*: expert takeovers)
+                                                                     # (gate.*: expert takeovers;
+                                                                     # +driver_args.speed=head: its agent's arguments)
 
 One clip per route, `<Scenario>_Embedded_Route<id>_Weather<w>`, in Bench2Drive's layout
 (`clip_writer`). Routes run in a process pool (`workers`); a finished clip is skipped and
 counted, so an interrupted collection resumes where it stopped, but only when its
-meta.json says it was made the same way (driver, DART noise, DAgger gate): a clip made
+meta.json says it was made the same way (driver, its agent and arguments, DART noise,
+DAgger gate): a clip made
 otherwise is a failed route naming the difference, and is kept as it is. A route that fails is
 reported with its error (its unfinished clip is removed), never dropped silently. The
 summary (written / skipped / failed with reasons, frames, disk size, per scenario) is
@@ -72,6 +74,7 @@ class RouteTask:
     # the agent class that loads and drives `driver`, instantiated by name so that the
     # simulator never imports the model stack (conf/collect.yaml `driver_agent`)
     driver_agent: str = DEFAULT_DRIVER_AGENT
+    driver_args: dict = field(default_factory=dict)  # its keyword arguments, e.g. {"speed": "head"}
 
 
 @dataclass
@@ -122,16 +125,17 @@ def frame_ranges(frames: Sequence[int]) -> list[list[int]]:
 
 
 def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None,
-                    driver_agent: str = DEFAULT_DRIVER_AGENT) -> dict[str, Any]:
-    """What makes a clip's frames: who drives (a run, through which agent class, or the
-    expert), the DART noise (when on) and the DAgger gate (with a driver); JSON-normalised,
-    to compare with a clip's."""
+                    driver_agent: str = DEFAULT_DRIVER_AGENT,
+                    driver_args: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """What makes a clip's frames: who drives (a run, through which agent class with which
+    arguments, or the expert), the DART noise (when on) and the DAgger gate (with a
+    driver); JSON-normalised, to compare with a clip's."""
     from deepsight.sim.dagger import GateConfig
     from deepsight.sim.noise import NoiseConfig
 
     n = asdict(NoiseConfig.from_dict(noise))
     out = {"driver": str(driver) if driver else None, "driver_agent": driver_agent if driver else None,
-           "noise": n if n["enabled"] else None,
+           "driver_args": dict(driver_args or {}) if driver else None, "noise": n if n["enabled"] else None,
            "gate": asdict(GateConfig.from_dict(gate)) if driver else None}
     return json.loads(json.dumps(out))
 
@@ -144,6 +148,7 @@ def clip_provenance(meta: Mapping[str, Any]) -> dict[str, Any]:
     drv, noise = meta.get("driver") or {}, meta.get("noise")
     gate = drv.get("gate")
     out = {"driver": drv.get("run"), "driver_agent": drv.get("agent", DEFAULT_DRIVER_AGENT) if drv else None,
+           "driver_args": drv.get("args", {}) if drv else None,  # clips older than driver_args: none
            "noise": {f.name: noise[f.name] for f in fields(NoiseConfig) if f.name in noise} if noise else None,
            "gate": {f.name: gate[f.name] for f in fields(GateConfig) if f.name in gate} if gate else None}
     return json.loads(json.dumps(out))
@@ -179,7 +184,7 @@ def collect_route(task: RouteTask) -> RouteResult:
         if task.driver:  # DAgger: a trained run drives, the expert only labels
             from hydra.utils import instantiate
 
-            driver = instantiate({"_target_": task.driver_agent, "run": task.driver, "threads": 1})
+            driver = instantiate({"_target_": task.driver_agent, "run": task.driver, "threads": 1, **task.driver_args})
             world = World(from_dict(WorldConfig, task.world, "sim config"), sensors=SensorSuite(from_dict(SensorConfig, task.sensors, "sensors")))
             obs = world.reset(r, render=sorted(driver.sensors))
             driver.reset(r, world.geometry)
@@ -216,7 +221,8 @@ def collect_route(task: RouteTask) -> RouteResult:
                 obs = nxt
             extra: dict[str, Any] = {"truncated": not world.done}
             if driver is not None:
-                extra["driver"] = {"run": task.driver, "agent": task.driver_agent, "replans": len(driver.log),
+                extra["driver"] = {"run": task.driver, "agent": task.driver_agent, "args": task.driver_args,
+                                   "replans": len(driver.log),
                                    "decode_failures": sum(driver.failures.values()),
                                    "gate": {**asdict(gate.cfg), **gate.stats.to_dict(),
                                             "expert_frames": frame_ranges(expert_frames)}}
@@ -322,6 +328,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
     gate = OmegaConf.to_container(cfg.gate, resolve=True) if cfg.get("gate") is not None else None
     GateConfig.from_dict(gate)  # and on a bad gate
     driver_agent = str(cfg.get("driver_agent") or DEFAULT_DRIVER_AGENT)
+    driver_args = OmegaConf.to_container(cfg.driver_args, resolve=True) if cfg.get("driver_args") else {}
     t0 = time.perf_counter()
     results: list[RouteResult] = []
     todo: list[RouteTask] = []
@@ -329,7 +336,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         name = clip_name(r.scenario, r.id, r.weather, r.town)
         if is_complete(out / name):
             meta = json.loads((out / name / "meta.json").read_text())
-            made, want = clip_provenance(meta), task_provenance(cfg.get("driver"), noise, gate, driver_agent)
+            made, want = clip_provenance(meta), task_provenance(cfg.get("driver"), noise, gate, driver_agent, driver_args)
             if made != want:  # never count a clip someone else drove as done; it is kept as it is
                 diff = sorted(k for k in want if made[k] != want[k])
                 results.append(RouteResult(
@@ -341,7 +348,8 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
         else:
             todo.append(RouteTask(r, str(out), world_cfg, sensor_cfg, int(cfg.jpeg_quality),
                                   int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps),
-                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate, driver_agent))
+                                  noise, str(cfg.driver) if cfg.get("driver") else None, gate, driver_agent,
+                                  driver_args))
     bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
     if workers == 1 or len(todo) <= 1:
         for task in todo:
