@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf, open_dict
 
-from deepsight.data.clips import read_anno
+from deepsight.data.clips import folder_fingerprint, read_anno
 from deepsight.sim.clip_writer import FOLDERS, is_complete
 from deepsight.sim.collect import (
     SUMMARY_FILE,
@@ -132,6 +132,20 @@ def test_collection_is_deterministic(collected, tmp_path: Path):
         assert read_anno(clip / "anno" / f"{k:05d}.json.gz") == read_anno(ref / "anno" / f"{k:05d}.json.gz")
     for folder in ("rgb_front", "rgb_back_right", "rgb_top_down"):
         assert (clip / "camera" / folder / "00007.jpg").read_bytes() == (ref / "camera" / folder / "00007.jpg").read_bytes()
+
+
+def test_a_finished_clip_is_the_same_bytes_on_any_run(tmp_path: Path):
+    # a whole route (its result record goes into meta.json) collected twice: the data
+    # fingerprint a run records must not carry the collection's wall time
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        assert collect_clips(**small(out, max_routes=1, max_steps=None)).written == 1
+    (meta_a,), (meta_b,) = a.glob("*/meta.json"), b.glob("*/meta.json")
+    record = json.loads(meta_a.read_text())["record"]
+    assert record["status"] in ("Completed", "Perfect") and "duration_game" in record["meta"]
+    assert "duration_system" not in record["meta"]
+    assert meta_a.read_bytes() == meta_b.read_bytes()
+    assert folder_fingerprint(a) == folder_fingerprint(b) is not None
 
 
 def test_a_failing_route_is_reported(tmp_path: Path):

@@ -232,7 +232,10 @@ def collect_route(task: RouteTask) -> RouteResult:
                 res.noise_steps = noise.steps_perturbed
             if world.done:
                 record = world.record()
-                extra["record"] = record
+                # the clip's bytes must not depend on the machine: the record's wall time
+                # stays out (it would change meta.json's size, so the data fingerprint)
+                extra["record"] = {**record, "meta": {k: v for k, v in record["meta"].items()
+                                                      if k != "duration_system"}}
                 res.expert_status = str(record.get("status", ""))
                 res.expert_success = bool(is_success(record))
             path = writer.finish(extra)
