@@ -31,8 +31,11 @@ def plan_speed(waypoints, dt: float = 0.5):
     length of [origin, waypoints...] over A steps of dt. What the trajectory follower drives
     at and what the target-speed head learns; numpy arrays and torch tensors alike."""
     steps = waypoints[..., 1:, :] - waypoints[..., :-1, :]
-    length = (waypoints[..., 0, :] ** 2).sum(-1) ** 0.5 + ((steps**2).sum(-1) ** 0.5).sum(-1)
-    return length / (waypoints.shape[-2] * dt)
+    legs = (steps**2).sum(-1) ** 0.5  # [..., A-1]
+    length = (waypoints[..., 0, :] ** 2).sum(-1) ** 0.5
+    for k in range(legs.shape[-1]):  # leg by leg from the ego: the follower's order, so its drives keep their bits
+        length = length + legs[..., k]
+    return length / waypoints.shape[-2] / dt
 
 
 def wrap_angle(a: float) -> float:
