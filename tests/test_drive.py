@@ -222,6 +222,10 @@ def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_
     bad = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path / 'new'}",
                    f"driver={trained}", "+driver_args.speed=fast"])
     assert bad.written == 0 and "agent.speed='fast'" in bad.failed[0]["error"]
+    with pytest.raises(ValueError, match="driver_args.sped: .*DeepSightAgent takes no argument 'sped'"):
+        collect(["routes=dev10", "max_routes=1", "workers=1", f"out={tmp_path / 'typo'}", f"driver={trained}",
+                 "+driver_args.sped=head"])  # refused before any route runs
+    assert not (tmp_path / "typo").exists() or not any((tmp_path / "typo").iterdir())
     # or through another agent class
     again = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
                      f"driver={trained}", "driver_agent=deepsight.drive.probe.TokenisedExpert"])

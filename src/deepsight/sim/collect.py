@@ -124,6 +124,22 @@ def frame_ranges(frames: Sequence[int]) -> list[list[int]]:
     return out
 
 
+def check_driver_args(driver_agent: str, driver_args: Mapping[str, Any]) -> None:
+    """A misspelt driver argument is an error before any route runs (not one failed route
+    per route, each after loading the run); its values are checked by the agent itself."""
+    import inspect
+
+    from hydra.utils import get_class
+
+    params = inspect.signature(get_class(driver_agent)).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return
+    takes = [n for n in params if n not in ("self", "run", "threads")]  # run and threads: set by collect
+    for key in driver_args:
+        if key not in takes:
+            raise ValueError(f"driver_args.{key}: {driver_agent} takes no argument {key!r} (it takes {takes})")
+
+
 def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None,
                     driver_agent: str = DEFAULT_DRIVER_AGENT,
                     driver_args: Mapping[str, Any] | None = None) -> dict[str, Any]:
@@ -332,6 +348,8 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
     GateConfig.from_dict(gate)  # and on a bad gate
     driver_agent = str(cfg.get("driver_agent") or DEFAULT_DRIVER_AGENT)
     driver_args = OmegaConf.to_container(cfg.driver_args, resolve=True) if cfg.get("driver_args") else {}
+    if cfg.get("driver"):
+        check_driver_args(driver_agent, driver_args)
     t0 = time.perf_counter()
     results: list[RouteResult] = []
     todo: list[RouteTask] = []

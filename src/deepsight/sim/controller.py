@@ -102,7 +102,7 @@ class TrajectoryFollower:
         wps = np.asarray(traj.waypoints, float).reshape(-1, 2)
         if len(wps) == 0:
             raise ValueError("a Trajectory needs at least one waypoint")
-        desired = float(plan_speed(np.asarray(wps, float).reshape(-1, 2), traj.dt))
+        desired = float(plan_speed(wps, traj.dt))
         # lateral: pure-pursuit wheel angle toward the aim point, through the PID
         ld = max(c.lookahead_m, c.lookahead_s * speed)
         aim = aim_point(wps, ld)
