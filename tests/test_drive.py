@@ -215,13 +215,14 @@ def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_
     assert len(read_anno(clip / "anno" / "00007.json.gz")["expert_plan"]) == 4
     assert meta["driver"]["agent"] == "deepsight.drive.DeepSightAgent" and meta["driver"]["args"] == {}
     # collecting again with other arguments for the agent never counts that clip as done,
-    # and the arguments reach the agent (a bad one fails the route, naming it)
+    # and the arguments reach the agent (a bad value is refused before any route runs, naming it)
     other = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path}",
                      f"driver={trained}", "+driver_args.speed=plan"])
     assert other.written == 0 and len(other.failed) == 1 and "driver_args" in str(other.failed[0])
-    bad = collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path / 'new'}",
-                   f"driver={trained}", "+driver_args.speed=fast"])
-    assert bad.written == 0 and "agent.speed='fast'" in bad.failed[0]["error"]
+    with pytest.raises(ValueError, match=r"driver=.*driver_args=\{'speed': 'fast'\}\): agent.speed='fast'"):
+        collect(["routes=dev10", "max_routes=1", "max_steps=15", "workers=1", f"out={tmp_path / 'new'}",
+                 f"driver={trained}", "+driver_args.speed=fast"])
+    assert not (tmp_path / "new").exists() or not any((tmp_path / "new").iterdir())
     with pytest.raises(ValueError, match="driver_args.sped: .*DeepSightAgent takes no argument 'sped'"):
         collect(["routes=dev10", "max_routes=1", "workers=1", f"out={tmp_path / 'typo'}", f"driver={trained}",
                  "+driver_args.sped=head"])  # refused before any route runs

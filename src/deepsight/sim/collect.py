@@ -126,7 +126,7 @@ def frame_ranges(frames: Sequence[int]) -> list[list[int]]:
 
 def check_driver_args(driver_agent: str, driver_args: Mapping[str, Any]) -> None:
     """A misspelt driver argument is an error before any route runs (not one failed route
-    per route, each after loading the run); its values are checked by the agent itself."""
+    per route, each after loading the run); its values: `check_driver`."""
     import inspect
 
     from hydra.utils import get_class
@@ -138,6 +138,20 @@ def check_driver_args(driver_agent: str, driver_args: Mapping[str, Any]) -> None
     for key in driver_args:
         if key not in takes:
             raise ValueError(f"driver_args.{key}: {driver_agent} takes no argument {key!r} (it takes {takes})")
+
+
+def check_driver(driver: str, driver_agent: str, driver_args: Mapping[str, Any]) -> None:
+    """Load the driver once, as each route will, so that a bad run or argument value (e.g.
+    speed=fast, or speed=head for a run without the head) is one error before any route
+    runs, naming the driver and its arguments."""
+    from hydra.utils import instantiate
+
+    check_driver_args(driver_agent, driver_args)
+    try:
+        instantiate({"_target_": driver_agent, "run": driver, "threads": 1, **driver_args})
+    except Exception as e:  # hydra wraps the agent's own error; keep its words
+        cause = e.__cause__ or e
+        raise ValueError(f"driver={driver} ({driver_agent}, driver_args={dict(driver_args)}): {cause}") from e
 
 
 def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None,
@@ -349,7 +363,7 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
     driver_agent = str(cfg.get("driver_agent") or DEFAULT_DRIVER_AGENT)
     driver_args = OmegaConf.to_container(cfg.driver_args, resolve=True) if cfg.get("driver_args") else {}
     if cfg.get("driver"):
-        check_driver_args(driver_agent, driver_args)
+        check_driver_args(driver_agent, driver_args)  # cheap, before the clips are read
     t0 = time.perf_counter()
     results: list[RouteResult] = []
     todo: list[RouteTask] = []
@@ -371,6 +385,8 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
                                   int(cfg.png_compression), None if cfg.max_steps is None else int(cfg.max_steps),
                                   noise, str(cfg.driver) if cfg.get("driver") else None, gate, driver_agent,
                                   driver_args))
+    if todo and cfg.get("driver"):
+        check_driver(str(cfg.driver), driver_agent, driver_args)
     bar = tqdm(total=len(todo), desc=f"collect ({len(results)} done before)", unit="clip", dynamic_ncols=True)
     if workers == 1 or len(todo) <= 1:
         for task in todo:
