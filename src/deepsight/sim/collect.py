@@ -144,14 +144,18 @@ def check_driver(driver: str, driver_agent: str, driver_args: Mapping[str, Any])
     """Load the driver once, as each route will, so that a bad run or argument value (e.g.
     speed=fast, or speed=head for a run without the head) is one error before any route
     runs, naming the driver and its arguments."""
+    import torch
     from hydra.utils import instantiate
 
     check_driver_args(driver_agent, driver_args)
+    threads = torch.get_num_threads()  # the agent sets its own; this process keeps the caller's
     try:
         instantiate({"_target_": driver_agent, "run": driver, "threads": 1, **driver_args})
     except Exception as e:  # hydra wraps the agent's own error; keep its words
         cause = e.__cause__ or e
         raise ValueError(f"driver={driver} ({driver_agent}, driver_args={dict(driver_args)}): {cause}") from e
+    finally:
+        torch.set_num_threads(threads)
 
 
 def task_provenance(driver: Any, noise: Mapping[str, Any] | None, gate: Mapping[str, Any] | None,
