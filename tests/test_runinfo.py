@@ -45,6 +45,32 @@ def test_a_key_added_since_a_run_reads_as_its_old_value():
     assert compose_train(["+ablation=vae_five"]).world.start == 0.0
 
 
+def test_every_added_key_reads_as_todays_default_where_that_is_its_old_value():
+    """For each `ADDED_KEYS` entry whose default today is the recorded old value, a record
+    without the key is the run today's default config makes (same hash); a default that
+    moved away from the old value is another run. One check for every line of the table."""
+    import copy
+
+    from deepsight.runinfo import ADDED_KEYS
+
+    full = OmegaConf.to_container(compose_train(["+ablation=full"]), resolve=True)
+    checked = 0
+    for dotted, (value, _) in ADDED_KEYS.items():
+        *parents, leaf = dotted.split(".")
+        node = full
+        for k in parents:
+            node = node[k]
+        old = copy.deepcopy(full)
+        old_node = old
+        for k in parents:
+            old_node = old_node[k]
+        del old_node[leaf]
+        same = config_hash(old) == config_hash(full)
+        assert same == (node[leaf] == value), f"{dotted}: default {node[leaf]!r}, old value {value!r}"
+        checked += 1
+    assert checked == len(ADDED_KEYS) and "loss.hazard_pos_weight" in ADDED_KEYS
+
+
 def test_check_same_run_names_the_keys_and_allows_longer_resumes(tmp_path):
     cfg = compose_train(["+ablation=full"])
     record = {"config": OmegaConf.to_container(cfg, resolve=True), "data_fingerprint": "f1"}

@@ -9,7 +9,7 @@ import torch
 
 from deepsight.drive.agent import retime
 from deepsight.geometry import plan_speed
-from deepsight.model.config import LossWeights
+from deepsight.model.config import ConfigError, LossWeights
 from deepsight.model.deepsight import two_hot
 from tests.test_model_common import make_sample, tiny_model
 
@@ -100,6 +100,18 @@ def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
     assert out.hazard_logits.shape == (3, 2)
     want = torch.nn.functional.binary_cross_entropy_with_logits(out.hazard_logits, torch.from_numpy(np.stack(flags)))
     assert float(out.losses["hazard"]) == pytest.approx(float(want))
+    # loss.hazard_pos_weight weighs each flag's positives: here the rare red light's 5x
+    model.cfg.loss.hazard_pos_weight = [1.0, 5.0]
+    weighted = model(b)
+    logits, y = weighted.hazard_logits, torch.from_numpy(np.stack(flags))
+    per = torch.nn.functional.binary_cross_entropy_with_logits(logits, y, reduction="none")  # [3, 2]
+    manual = (per * torch.where(y > 0, torch.tensor([1.0, 5.0]), torch.ones(2))).mean()
+    assert float(weighted.losses["hazard"]) == pytest.approx(float(manual), rel=1e-5)
+    assert float(weighted.losses["hazard"]) > float(out.losses["hazard"])
+    with pytest.raises(ConfigError, match=r"loss.hazard_pos_weight=\[1.0\]: must be two weights > 0"):
+        LossWeights(hazard_pos_weight=[1.0])
+    with pytest.raises(ConfigError, match="hazard_pos_weight"):
+        LossWeights(hazard_pos_weight=[1.0, 0.0])
 
 
 def test_samples_carry_the_annotations_hazard_flags(sim_clips):

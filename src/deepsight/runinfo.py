@@ -79,6 +79,7 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "loss.speed": (1.0, "traj_sigma"),
     "model.hazard_head": (False, "backbone"),  # 2026-12-22: the hazard head (none before)
     "loss.hazard": (1.0, "traj_sigma"),  # 2026-12-17: every trajectory token weighed alike before
+    "loss.hazard_pos_weight": ([1.0, 1.0], "traj_sigma"),  # 2026-12-22: plain BCE before
     # 2026-12-18: downloaded Bench2Drive sets read in their own format; every clip of the folder, no skipping
     "data.format": ("embedded", "stride"),
     "data.split_file": (None, "stride"),

@@ -239,7 +239,11 @@ class LossWeights:
     decision (brake or go on) and, at weight 1, carries a quarter of the loss.
 
     `speed` and `hazard` weigh the target-speed and hazard heads' losses (`model.speed_head`,
-    `model.hazard_head`; no effect without them).
+    `model.hazard_head`; no effect without them). `hazard_pos_weight` weighs each flag's
+    positive samples in its BCE (BCEWithLogits' pos_weight, one per flag of
+    `deepsight.data.scene_facts.HAZARDS`; 1 = plain BCE): the flags are rare (on the
+    embedded val split about 13 % and 3 % positive), and at weight 1 a weak head learns to
+    say "no" to the rarer one (balanced accuracy 0.5).
     """
 
     traj: float = 1.0
@@ -247,10 +251,14 @@ class LossWeights:
     world: float = 1.0
     speed: float = 1.0
     hazard: float = 1.0
+    hazard_pos_weight: list[float] = field(default_factory=lambda: [1.0, 1.0])
     traj_sigma: float = 0.0
     traj_first: float = 1.0
 
     def __post_init__(self) -> None:
+        if len(self.hazard_pos_weight) != 2 or not all(w > 0 for w in self.hazard_pos_weight):
+            raise ConfigError(f"loss.hazard_pos_weight={list(self.hazard_pos_weight)}: must be two weights > 0 "
+                              "(agent ahead, red light; 1 = plain BCE)")
         if self.traj_sigma < 0:
             raise ConfigError(f"loss.traj_sigma={self.traj_sigma}: must be >= 0 (metres; 0 = one-hot CE)")
         if not self.traj_first > 0:

@@ -410,7 +410,9 @@ class DeepSightModel(nn.Module):
             if batch.hazards is None:
                 raise ValueError("model.hazard_head needs the batch's hazard flags (samples built with hazards=True)")
             hazard_logits = self.hazard_head(h_last).float()
-            losses["hazard"] = F.binary_cross_entropy_with_logits(hazard_logits, batch.hazards.float())
+            pos_weight = torch.tensor(self.cfg.loss.hazard_pos_weight, device=hazard_logits.device)
+            losses["hazard"] = F.binary_cross_entropy_with_logits(hazard_logits, batch.hazards.float(),
+                                                                  pos_weight=pos_weight)
         lw = self.cfg.loss
         weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard}
         loss = sum(weight[k] * v for k, v in losses.items())
