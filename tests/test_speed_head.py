@@ -101,8 +101,10 @@ def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
     want = torch.nn.functional.binary_cross_entropy_with_logits(out.hazard_logits, torch.from_numpy(np.stack(flags)))
     assert float(out.losses["hazard"]) == pytest.approx(float(want))
     # loss.hazard_pos_weight weighs each flag's positives: here the rare red light's 5x
-    model.cfg.loss.hazard_pos_weight = [1.0, 5.0]
-    weighted = model(b)
+    other = tiny_model(tmp_path, world="none", cot=False, hazard_head=True,
+                       loss=LossWeights(hazard=2.0, hazard_pos_weight=[1.0, 5.0]))
+    other.load_state_dict(model.state_dict())  # the same weights: the pos_weight is no parameter
+    weighted = other(b)
     logits, y = weighted.hazard_logits, torch.from_numpy(np.stack(flags))
     per = torch.nn.functional.binary_cross_entropy_with_logits(logits, y, reduction="none")  # [3, 2]
     manual = (per * torch.where(y > 0, torch.tensor([1.0, 5.0]), torch.ones(2))).mean()

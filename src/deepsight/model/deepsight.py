@@ -265,6 +265,8 @@ class DeepSightModel(nn.Module):
             self.speed_head = nn.Linear(hidden, cfg.model.speed_max + 1).to(vlm.dtype)
         if cfg.model.hazard_head:
             self.hazard_head = nn.Linear(hidden, 2).to(vlm.dtype)
+            # loss.hazard_pos_weight, made once; not persistent: checkpoints keep the config, not it
+            self.register_buffer("hazard_pos_weight", torch.tensor(cfg.loss.hazard_pos_weight), persistent=False)
         if cfg.model.gradient_checkpointing:  # recompute LLM layer activations in backward (3B)
             kwargs = {"use_reentrant": False}
             if hasattr(self.vlm, "activation_checkpointing_enable"):  # transformers >= 5.x's new name
@@ -410,9 +412,8 @@ class DeepSightModel(nn.Module):
             if batch.hazards is None:
                 raise ValueError("model.hazard_head needs the batch's hazard flags (samples built with hazards=True)")
             hazard_logits = self.hazard_head(h_last).float()
-            pos_weight = torch.tensor(self.cfg.loss.hazard_pos_weight, device=hazard_logits.device)
             losses["hazard"] = F.binary_cross_entropy_with_logits(hazard_logits, batch.hazards.float(),
-                                                                  pos_weight=pos_weight)
+                                                                  pos_weight=self.hazard_pos_weight.float())
         lw = self.cfg.loss
         weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard}
         loss = sum(weight[k] * v for k, v in losses.items())

@@ -143,11 +143,10 @@ def check_driver_args(driver_agent: str, driver_args: Mapping[str, Any]) -> None
 def check_driver(driver: str, driver_agent: str, driver_args: Mapping[str, Any]) -> None:
     """Load the driver once, as each route will, so that a bad run or argument value (e.g.
     speed=fast, or speed=head for a run without the head) is one error before any route
-    runs, naming the driver and its arguments."""
+    runs, naming the driver and its arguments (their names: `check_driver_args`, first)."""
     import torch
     from hydra.utils import instantiate
 
-    check_driver_args(driver_agent, driver_args)
     threads = torch.get_num_threads()  # the agent sets its own; this process keeps the caller's
     try:
         instantiate({"_target_": driver_agent, "run": driver, "threads": 1, **driver_args})
