@@ -7,12 +7,25 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from deepsight.drive.failures import OUTCOMES, failure_table, main, plan_kind, summarise
+from deepsight.conventions import LEFT, RIGHT
+from deepsight.drive.failures import (
+    APPROACH_M,
+    OUTCOMES,
+    failure_table,
+    main,
+    plan_kind,
+    summarise,
+    turn_cut,
+)
+from deepsight.geometry import to_world
 from deepsight.sim.records import result_path, save_name
+from deepsight.sim.replay import default_configs
 from deepsight.sim.routes import RouteSpec
+from deepsight.sim.world import World
 from tests.b2d_records import make_record
 
 
@@ -37,7 +50,7 @@ def _plan(t: float, speed: float, ahead: float) -> dict:
 
 
 def _trace(n: int, hit_at: int | None = None, key: str = "collisions_vehicle") -> list[dict]:
-    return [{"t": i / 10, "infractions": [{"key": key, "message": "hit"}] if i == hit_at else []}
+    return [{"t": i / 10, "x": 0.0, "y": 0.0, "infractions": [{"key": key, "message": "hit"}] if i == hit_at else []}
             for i in range(n)]
 
 
@@ -103,9 +116,35 @@ def test_not_an_evaluation_folder(tmp_path: Path) -> None:
         main([str(tmp_path)])
 
 
-def test_a_bad_plan_row_names_its_file_and_row(eval_dir: Path) -> None:
-    preds = next(eval_dir.glob("metric/*3*/predictions.jsonl"))
-    rows = preds.read_text().splitlines()
-    preds.write_text("\n".join(rows[:2] + ['{"t": 9.0, "waypoints": [[1, 0]]}'] + rows[2:]) + "\n")
-    with pytest.raises(SystemExit, match=rf"{preds}: row 3 lacks speed"):
+@pytest.mark.parametrize(("name", "bad", "message"), [
+    ("predictions.jsonl", '{"t": 9.0, "waypoints": [[1, 0]]}', "row 3 lacks speed"),
+    ("trace.jsonl", '{"t": 9.0, "infractions": []}', "row 3 lacks the ego's x, y")])
+def test_a_bad_row_names_its_file_and_row(eval_dir: Path, name: str, bad: str, message: str) -> None:
+    f = next(eval_dir.glob(f"metric/*_3_*/{name}"))
+    rows = f.read_text().splitlines()
+    f.write_text("\n".join([*rows[:2], bad, *rows[2:]]) + "\n")
+    with pytest.raises(SystemExit, match=rf"{f}: {message}"):
         main([str(eval_dir)])
+
+
+@pytest.mark.parametrize(("scenario", "seed", "turn"), [("SignalizedJunctionLeftTurn", 0, LEFT),
+                                                       ("VanillaSignalizedTurnEncounterRedLight", 1, RIGHT)])
+def test_turn_cut_is_the_offset_toward_the_turn_before_the_junction(scenario: str, seed: int, turn: int) -> None:
+    world = World(default_configs()[0])
+    route = RouteSpec(7, scenario, seed)
+    world.reset(route)
+    j = int(np.nonzero(np.isin(world.route_cmds, (LEFT, RIGHT)))[0][0])
+    assert world.route_cmds[j] == turn
+    side = 1.0 if turn == RIGHT else -1.0
+    f = world.frame_route
+    k = np.nonzero((f.s > f.s[j] - APPROACH_M + 5) & (f.s < f.s[j] - 5))[0]  # the straight approach
+
+    def offset(r: float) -> np.ndarray:  # the approach's route points, r m to the ego's right
+        return np.array([to_world(np.array([0.0, r]), *f.points[i], f.heading[i]) for i in k])
+
+    assert turn_cut(world, route, offset(0.0)) == pytest.approx(0.0, abs=0.01)  # on the route: no cut
+    assert turn_cut(world, route, offset(side * 2.5)) == pytest.approx(2.5, abs=0.01)  # toward the turn
+    assert turn_cut(world, route, offset(-side * 2.5)) == 0.0  # away from it is not a cut
+    assert turn_cut(world, route, None) is None
+    assert turn_cut(world, RouteSpec(8, "HardBreakRoute", 0), offset(0.0)) is None  # no turn on the route
+

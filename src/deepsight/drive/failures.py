@@ -22,7 +22,15 @@ model.speed_head): did the policy slow down for what it hit? The summary gives t
 over the routes with a collision.
 
 `rest_go_%` is the share of the replans at rest after the first collision whose plan
-goes (ends more than `GO_M` ahead): a plan that drives on into what it hit. Routes
+goes (ends more than `GO_M` ahead): a plan that drives on into what it hit.
+
+`turn_cut_m` (routes that turn at a junction): the ego's largest offset from the route
+toward the turn's side over the `APPROACH_M` of route before the junction, where the
+route still runs straight on (`RouteFrame.project`, positive toward the turn): how early
+the policy cuts the corner. The expert and constant speed keep it near 0; a policy that
+turns before the junction runs onto the shoulder and into the corner's light pole or
+sign (layout collisions). The summary gives its mean over the turning routes and how
+many of them exceed `CUT_M`. Routes
 without a trace or predictions (another agent, an older folder) still get an outcome
 from the record where it suffices; what could not be read is counted in `unread`, never
 dropped.
@@ -39,21 +47,25 @@ import numpy as np
 import pandas as pd
 
 from deepsight.atomic import write_text_atomic
+from deepsight.conventions import LEFT, RIGHT
 from deepsight.data.label_stats import show
 from deepsight.geometry import plan_speed
 from deepsight.metrics.bench2drive import is_success, scenario_type
-from deepsight.sim.replay import ReplayError, find_routes, read_jsonl
+from deepsight.sim.replay import ReplayError, default_configs, find_routes, read_jsonl
+from deepsight.sim.routes import RouteSpec
+from deepsight.sim.world import World
 
 COLLISIONS = ("collisions_vehicle", "collisions_layout", "collisions_pedestrian")
 REST_MPS = 0.5  # below this the ego is at rest (as label_stats' standstill)
 GO_M, HOLD_M = 2.0, 0.5  # the 2 s waypoint's distance ahead that pulls away / holds
 BEFORE_S = 2.0  # the window before a first collision whose speeds the table reports
+APPROACH_M, CUT_M = 40.0, 1.0  # the route before a turn's junction that turn_cut_m reads; "cut" above this
 SPEEDS_BEFORE = ("v_before", "plan_v_before", "head_v_before")
 OUTCOMES = ("success", "completed", "blocked_collision", "blocked_go", "blocked_creep", "blocked_hold",
             "blocked_unread", "deviated", "other")
 PLAN_KEYS = ("t", "speed", "waypoints")  # what each predictions.jsonl row must hold here
 COLUMNS = ["eval", "route_id", "scenario", "outcome", "status", "first_collision", "collision_t",
-           *SPEEDS_BEFORE, "rest_replans", "rest_go_%", "unread"]
+           *SPEEDS_BEFORE, "rest_replans", "rest_go_%", "turn_cut_m", "unread"]
 
 
 def plan_kind(waypoints: Sequence[Sequence[float]]) -> str:
@@ -89,6 +101,29 @@ def speeds_before(preds: list[dict], t_col: float | None, dt: float = 0.5) -> di
     return {k: round(float(np.mean(v)), 2) if v else None for k, v in zip(SPEEDS_BEFORE, values, strict=True)}
 
 
+def turn_cut(world: World, route: RouteSpec, xy: np.ndarray | None) -> float | None:
+    """`turn_cut_m` of the module docstring for the ego positions `xy` [N, 2] of a route's
+    trace (None: the route has no turn, or there is no trace)."""
+    world.reset(route)
+    turns = np.nonzero(np.isin(world.route_cmds, (LEFT, RIGHT)))[0]
+    if xy is None or not len(turns):
+        return None
+    frame, j = world.frame_route, int(turns[0])
+    side = 1.0 if int(world.route_cmds[j]) == RIGHT else -1.0  # RouteFrame's r is positive to the right
+    s, r, _ = frame.project(xy)
+    near = (s >= frame.s[j] - APPROACH_M) & (s < frame.s[j])
+    return round(max(0.0, float((side * r[near]).max())), 2) if near.any() else 0.0
+
+
+def trace_positions(trace: list[dict], path: Path) -> np.ndarray:
+    """The ego's (x, y) [N, 2] per trace row; a row without them names file and row."""
+    try:
+        return np.array([[float(row["x"]), float(row["y"])] for row in trace]).reshape(-1, 2)
+    except (KeyError, TypeError, ValueError):
+        n = next(i for i, row in enumerate(trace, 1) if not isinstance(row, dict) or "x" not in row or "y" not in row)
+        raise ReplayError(f"{path}: row {n} lacks the ego's x, y (a trace row has them)") from None
+
+
 def read_plans(path: Path) -> list[dict]:
     """predictions.jsonl's rows, each checked for PLAN_KEYS: a bad row names file and line."""
     rows = read_jsonl(path)
@@ -100,8 +135,10 @@ def read_plans(path: Path) -> list[dict]:
     return rows
 
 
-def route_outcome(rec: dict[str, Any], metric_dir: Path) -> dict[str, Any]:
-    """One row of the module docstring's table for one route record."""
+def route_outcome(rec: dict[str, Any], metric_dir: Path, route: RouteSpec | None = None,
+                  world: World | None = None) -> dict[str, Any]:
+    """One row of the module docstring's table for one route record (`turn_cut_m` needs
+    the route and a world to lay it out in)."""
     trace_f, preds_f = metric_dir / "trace.jsonl", metric_dir / "predictions.jsonl"
     trace = read_jsonl(trace_f) if trace_f.is_file() else None
     preds = read_plans(preds_f) if preds_f.is_file() else None
@@ -131,16 +168,20 @@ def route_outcome(rec: dict[str, Any], metric_dir: Path) -> dict[str, Any]:
         outcome = "other"
     return {"route_id": rec["route_id"], "scenario": scenario_type(rec), "outcome": outcome, "status": status,
             "first_collision": kind, "collision_t": t_col, **speeds_before(preds or [], t_col), "rest_replans": len(rest),
-            "rest_go_%": round(100.0 * float(np.mean(go)), 1) if go else None, "unread": ",".join(unread)}
+            "rest_go_%": round(100.0 * float(np.mean(go)), 1) if go else None,
+            "turn_cut_m": None if route is None or world is None else turn_cut(
+                world, route, None if trace is None else trace_positions(trace, trace_f)),
+            "unread": ",".join(unread)}
 
 
 def failure_table(eval_dirs: Sequence[str | Path]) -> pd.DataFrame:
     """One row per route of every evaluation folder (the module docstring's columns)."""
     rows = []
+    world = World(default_configs()[0])  # lays the routes out: their geometry is the scenarios', not the sim settings'
     for d in eval_dirs:
         d = Path(d)
-        for _, rec in find_routes(d):
-            rows.append({"eval": d.name, **route_outcome(rec, d / "metric" / str(rec.get("save_name")))})
+        for route, rec in find_routes(d):
+            rows.append({"eval": d.name, **route_outcome(rec, d / "metric" / str(rec.get("save_name")), route, world)})
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -154,6 +195,9 @@ def summarise(table: pd.DataFrame) -> pd.DataFrame:
     counts["rest_go_%"] = (100 * go / rest.where(rest > 0)).round(1).reindex(counts.index)
     for k in SPEEDS_BEFORE:  # over the routes with a collision (and replans before it)
         counts[k] = pd.to_numeric(table[k]).groupby(table["eval"]).mean().round(2).reindex(counts.index)
+    cut = pd.to_numeric(table["turn_cut_m"])
+    counts["turn_cut_m"] = cut.groupby(table["eval"]).mean().round(2).reindex(counts.index)
+    counts[f"cut>{CUT_M:g}m"] = (cut > CUT_M).groupby(table["eval"]).sum().reindex(counts.index)
     counts["unread"] = table.groupby("eval")["unread"].apply(lambda s: int((s != "").sum()))
     return counts.reset_index()
 
@@ -175,7 +219,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         show(pd.crosstab([table["eval"], table["scenario"]], table["outcome"]).reset_index(), None)
     show(summarise(table), None, f"outcomes as in `python -m deepsight.drive.failures --help`; "
                                   f"rest_go_%: replans at rest after a collision whose plan ends > {GO_M} m ahead; "
-                                  f"*v_before: mean speeds (m/s) over the {BEFORE_S:g} s before a first collision")
+                                  f"*v_before: mean speeds (m/s) over the {BEFORE_S:g} s before a first collision; "
+                                  f"turn_cut_m: mean over the turning routes of the largest offset toward the turn "
+                                  f"in the {APPROACH_M:g} m before the junction")
     if a.csv:
         write_text_atomic(a.csv, table.to_csv(index=False))
         print(f"wrote {a.csv} (one row per route)")
