@@ -20,7 +20,7 @@ from deepsight.data.clips import find_clips
 from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
 from deepsight.data.vision_cache import VisionFeatureCache
 from deepsight.drive import DeepSightAgent, LiveFrames, LiveVision
-from deepsight.evaluate import evaluate_agent, predictions_path, trace_path
+from deepsight.evaluate import evaluate_agent, predictions_path, resolved_agent_config, trace_path
 from deepsight.lit_module import DeepSightLitModule
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import RunError, load_run
@@ -350,9 +350,11 @@ def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_pat
 
 
 def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, monkeypatch):
-    """agent.speed=head: every replan's plan is the generated path re-timed to the head's
-    speed (logged as head_speed), and the run's own validation scores the head; a run
-    without the head is refused, naming the key."""
+    """agent.speed=auto (the default) on a run with the head, or =head: every replan's plan
+    is the generated path re-timed to the head's speed (logged as head_speed), and the run's
+    own validation scores the head; auto on a run without the head drives its plan, and the
+    evaluation's identity records what auto resolved to; =head on a run without the head is
+    refused, naming the key."""
     from deepsight.drive.agent import retime
 
     runs = tmp_path_factory.mktemp("speed_head") / "runs"
@@ -372,13 +374,21 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
         assert {"val/hazard_bacc_agent_ahead", "val/hazard_bacc_red_light"} <= set(rec["metrics"])
         monkeypatch.setattr(DeepSightModel, "predict", well_formed)
         out = runs.parent / "eval"
-        evaluate_agent(partial(DeepSightAgent, run=str(runs / "no_wm_no_cot"), speed="head"), [ROUTE], out,
+        # speed left at auto: a run with the head drives by it
+        evaluate_agent(partial(DeepSightAgent, run=str(runs / "no_wm_no_cot")), [ROUTE], out,
                        workers=1, max_steps=10, progress=False)
     preds = [json.loads(x) for x in predictions_path(out, ROUTE).read_text().splitlines()]
     assert len(preds) == 2
     for p in preds:
         assert p["head_speed"] > 0
         assert np.array(p["waypoints"]) == pytest.approx(retime(path, p["head_speed"], 0.5), abs=2e-3)
+    assert json.loads(predictions_path(out, ROUTE).with_name("agent.json").read_text())["speed"] == "head"
+    plain = {"_target_": "deepsight.drive.DeepSightAgent", "run": str(runs / "no_wm_no_cot")}
+    assert resolved_agent_config(plain)["speed"] == "head"
+    assert resolved_agent_config({**plain, "speed": "auto"})["speed"] == "head"
+    assert resolved_agent_config({**plain, "speed": "plan"})["speed"] == "plan"
+    assert "speed" not in resolved_agent_config({**plain, "run": str(trained)})  # as identities before auto
+    assert DeepSightAgent(run=str(trained)).speed_mode == "plan"
     with pytest.raises(ValueError, match="model.speed_head"):
         DeepSightAgent(run=str(trained), speed="head")
     with pytest.raises(ValueError, match="agent.speed='fast'"):

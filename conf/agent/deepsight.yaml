@@ -13,6 +13,8 @@ constrained: true   # grammar-constrained greedy decoding
 # +agent.subcell=R reads each waypoint as the probability-weighted mean of the cells within
 # R cells of the greedy token (ActionTokenizer.refine) instead of the cell centre: the grid's
 # 0.5 m cells otherwise round a small lateral correction to 0; absent (0) for the same reason
-# +agent.speed=head|min drives the plan's path at the run's target-speed head's speed (or
-# the slower of head and plan); needs a run trained with model.speed_head=true. Absent
-# (plan: the waypoints as generated) for the same reason
+# +agent.speed=auto|plan|head|min: what times the plan's path. Absent = auto: the run's
+# target-speed head where it was trained with one (model.speed_head=true), else the plan's
+# own waypoints; head|min force the head's speed (or the slower of head and plan); plan
+# forces the waypoints. Absent here so that evaluations without it keep their identity
+# (evaluate.json records what auto resolved to)

@@ -439,9 +439,21 @@ def evaluation_identity(cfg: Any, agent_name: str, routes: list[RouteSpec] | Non
     from omegaconf import OmegaConf
 
     routes = selected_routes(cfg) if routes is None else routes
-    return {"agent": OmegaConf.to_container(cfg.agent, resolve=True), "agent_name": agent_name,
+    return {"agent": resolved_agent_config(cfg.agent), "agent_name": agent_name,
             "routes": [route_id(r) for r in routes], "sim": OmegaConf.to_container(cfg.sim, resolve=True),
             "max_steps": cfg.max_steps, "checkpoint": checkpoint_stamp(cfg.agent)}
+
+
+def resolved_agent_config(agent_cfg: Any) -> dict:
+    """The agent config as it drives: the agent class's `resolved_config` (where it has one)
+    turns defaults that depend on the run, e.g. DeepSightAgent's speed=auto, into what they
+    resolve to, so that an evaluation's identity changes when what drives does."""
+    from hydra.utils import get_class
+    from omegaconf import OmegaConf
+
+    plain = OmegaConf.to_container(agent_cfg, resolve=True) if not isinstance(agent_cfg, dict) else dict(agent_cfg)
+    resolve = getattr(get_class(plain["_target_"]), "resolved_config", None) if "_target_" in plain else None
+    return resolve(plain) if resolve is not None else plain
 
 
 def identity_hash(identity: dict) -> str:

@@ -17,8 +17,9 @@ follower always gets positions 0.5 s apart starting at the ego.
 around the greedy token (`ActionTokenizer.refine`): the tokens, and so the decisions, are
 the greedy ones; only the points get finer than the 0.5 m grid.
 
-`speed`: what sets the plan's speed along its path. "plan" (default): the waypoints as
-generated. "head": the run's target-speed head (`model.speed_head`; TCP and TransFuser++
+`speed`: what sets the plan's speed along its path. "auto" (default): "head" for a run
+trained with the head, else "plan". "plan": the waypoints as generated. "head": the run's
+target-speed head (`model.speed_head`; TCP and TransFuser++
 drive their longitudinal control by such a head): the plan's path, re-timed to the head's
 speed (`retime`). "min": the slower of the two, so either can brake. A malformed
 generation keeps its fallback (below) whatever the head says.
@@ -43,7 +44,7 @@ import torch
 from deepsight.data.samples import SampleBuilder, SampleKey
 from deepsight.drive.live import LiveFrames, LiveVision
 from deepsight.geometry import plan_speed
-from deepsight.model.run import load_run
+from deepsight.model.run import find_checkpoint, load_run
 from deepsight.sim.agents import HeldPlan
 from deepsight.sim.controller import aim_point
 from deepsight.sim.routes import RouteSpec
@@ -55,7 +56,22 @@ FALLBACK = "constant velocity straight ahead at the current speed"
 # agent.cot: the run decides when to think (adaptive), or its CoT span is forced closed
 # (never) or open (always): a diagnostic of what the CoT does to the plan, not a paper row
 COT_MODES: dict[str, bool | None] = {"adaptive": None, "never": False, "always": True}
-SPEED_MODES = ("plan", "head", "min")
+SPEED_MODES = ("auto", "plan", "head", "min")
+
+
+def resolve_speed(speed: str, speed_head: bool) -> str:
+    """The speed mode a run drives by: `auto` is its head where it has one, else its plan."""
+    if speed not in SPEED_MODES:
+        raise ValueError(f"agent.speed={speed!r}: must be one of {SPEED_MODES}")
+    return ("head" if speed_head else "plan") if speed == "auto" else speed
+
+
+def run_has_speed_head(run: str, checkpoint: str = "last") -> bool:
+    """Whether a run (folder or .ckpt) was trained with `model.speed_head`, read from its
+    checkpoint's recorded model config without building the model."""
+    ckpt, _ = find_checkpoint(run, checkpoint)
+    hp = torch.load(ckpt, map_location="cpu", weights_only=True, mmap=True).get("hyper_parameters") or {}
+    return bool(((hp.get("model_config") or {}).get("model") or {}).get("speed_head", False))
 
 
 def retime(plan: np.ndarray, speed: float, dt: float) -> np.ndarray:
@@ -72,7 +88,7 @@ class DeepSightAgent:
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
                  threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0,
-                 speed: str = "plan"):
+                 speed: str = "auto"):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -83,16 +99,15 @@ class DeepSightAgent:
         if int(subcell) != subcell or subcell < 0:
             raise ValueError(f"agent.subcell={subcell!r}: must be a whole number of cells >= 0 (0 = cell centres)")
         self.subcell = int(subcell)
-        if speed not in SPEED_MODES:
-            raise ValueError(f"agent.speed={speed!r}: must be one of {SPEED_MODES}")
-        self.speed_mode = speed
+        resolve_speed(speed, False)  # a bad value fails before the run loads
         if threads:
             torch.set_num_threads(int(threads))
         self.loaded = load_run(run, checkpoint)
         self.model, self.processor = self.loaded.model, self.loaded.processor
-        if speed != "plan" and not self.model.cfg.model.speed_head:
+        if speed in ("head", "min") and not self.model.cfg.model.speed_head:
             raise ValueError(f"agent.speed={speed}: the run {run} has no target-speed head (train it with "
                              "model.speed_head=true)")
+        self.speed_mode = resolve_speed(speed, self.model.cfg.model.speed_head)
         inp = self.loaded.inputs
         self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
         self.jpeg_quality = inp.get("jpeg_quality")
@@ -116,6 +131,18 @@ class DeepSightAgent:
         self.failures: dict[str, int] = {}
         self.cot_fired = 0
         self.parts: dict[str, float] = {}
+
+    @staticmethod
+    def resolved_config(plain: dict[str, Any]) -> dict[str, Any]:
+        """This agent's config as it drives, for the evaluation's identity
+        (`deepsight.evaluate.evaluation_identity`): `speed` auto (or absent) becomes the mode
+        it resolves to for the run; plan stays absent, as evaluations before `auto` recorded it."""
+        if plain.get("speed", "auto") != "auto" or not plain.get("run"):
+            return plain
+        out = {k: v for k, v in plain.items() if k != "speed"}
+        if run_has_speed_head(str(plain["run"]), str(plain.get("checkpoint", "last"))):
+            out["speed"] = "head"
+        return out
 
     def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
         self._reset_state()
