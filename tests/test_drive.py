@@ -393,3 +393,13 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
         DeepSightAgent(run=str(trained), speed="head")
     with pytest.raises(ValueError, match="agent.speed='fast'"):
         DeepSightAgent(run=str(trained), speed="fast")
+
+
+def test_an_unreadable_checkpoint_is_named_when_speed_auto_resolves(tmp_path):
+    """speed=auto reads the run's recorded model config for the evaluation's identity: a
+    damaged checkpoint is a RunError naming it, before any route drives."""
+    ckpt = tmp_path / "checkpoints" / "last.ckpt"
+    ckpt.parent.mkdir()
+    ckpt.write_bytes(b"not a checkpoint")
+    with pytest.raises(RunError, match=rf"{ckpt}: not a readable checkpoint"):
+        resolved_agent_config({"_target_": "deepsight.drive.DeepSightAgent", "run": str(tmp_path)})

@@ -396,13 +396,18 @@ def check_identity(out_dir: str | Path, identity: dict) -> None:
     write_json_atomic(f, identity)
 
 
+def plain_config(agent_cfg: Any) -> dict:
+    """An agent config (DictConfig or dict) as a plain, resolved dict."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(agent_cfg, resolve=True) if not isinstance(agent_cfg, dict) else dict(agent_cfg)
+
+
 def agent_factory_from_config(agent_cfg: Any) -> Callable[[], Agent]:
     """A picklable factory for an agent config with `_target_` (conf/agent/*.yaml)."""
     from functools import partial
 
-    from omegaconf import OmegaConf
-
-    plain = OmegaConf.to_container(agent_cfg, resolve=True) if not isinstance(agent_cfg, dict) else dict(agent_cfg)
+    plain = plain_config(agent_cfg)
     if "_target_" not in plain:
         raise ValueError(f"agent config needs a _target_ (the agent class), got keys {sorted(plain)}")
     return partial(_instantiate, plain)
@@ -449,9 +454,8 @@ def resolved_agent_config(agent_cfg: Any) -> dict:
     turns defaults that depend on the run, e.g. DeepSightAgent's speed=auto, into what they
     resolve to, so that an evaluation's identity changes when what drives does."""
     from hydra.utils import get_class
-    from omegaconf import OmegaConf
 
-    plain = OmegaConf.to_container(agent_cfg, resolve=True) if not isinstance(agent_cfg, dict) else dict(agent_cfg)
+    plain = plain_config(agent_cfg)
     resolve = getattr(get_class(plain["_target_"]), "resolved_config", None) if "_target_" in plain else None
     return resolve(plain) if resolve is not None else plain
 

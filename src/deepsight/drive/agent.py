@@ -44,7 +44,7 @@ import torch
 from deepsight.data.samples import SampleBuilder, SampleKey
 from deepsight.drive.live import LiveFrames, LiveVision
 from deepsight.geometry import plan_speed
-from deepsight.model.run import find_checkpoint, load_run
+from deepsight.model.run import RunError, find_checkpoint, load_run
 from deepsight.sim.agents import HeldPlan
 from deepsight.sim.controller import aim_point
 from deepsight.sim.routes import RouteSpec
@@ -70,7 +70,10 @@ def run_has_speed_head(run: str, checkpoint: str = "last") -> bool:
     """Whether a run (folder or .ckpt) was trained with `model.speed_head`, read from its
     checkpoint's recorded model config without building the model."""
     ckpt, _ = find_checkpoint(run, checkpoint)
-    hp = torch.load(ckpt, map_location="cpu", weights_only=True, mmap=True).get("hyper_parameters") or {}
+    try:
+        hp = torch.load(ckpt, map_location="cpu", weights_only=True, mmap=True).get("hyper_parameters") or {}
+    except Exception as e:  # a truncated or foreign file: say which, as load_run does
+        raise RunError(f"{ckpt}: not a readable checkpoint ({type(e).__name__}: {e})") from e
     return bool(((hp.get("model_config") or {}).get("model") or {}).get("speed_head", False))
 
 
