@@ -2,7 +2,10 @@
 same model losses and tokens).
 
 The fingerprints in tests/golden/ were recorded before code moved. drives.json: a change
-that alters one changes what the world does or how it is scored. model.json: a tiny
+that alters one changes what the world does or how it is scored (steps, status and
+infractions exact; the trace every TRACE_EVERY steps to TRACE_ABS: a sha256 of the whole
+trace held on one CPU and not on another, whose vectorised maths rounds the last bit
+differently). model.json: a tiny
 random-weight model per world objective (features, codes, none), its losses on a fixed
 batch before and after a few optimiser steps (to 1e-5 relative: float sums may reorder)
 and its greedy tokens (exact); a change there changes what the model learns or says.
@@ -16,7 +19,6 @@ intended behaviour change, and say so in the commit:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -40,6 +42,9 @@ STEPS = 3
 AGENTS = {"expert": ExpertAgent, "constant_speed": ConstantSpeedAgent}
 ROUTES = ("HardBreakRoute", "ParkedObstacleTwoWays", "SignalizedJunctionLeftTurn")
 MAX_STEPS = 400
+TRACE_EVERY = 20
+TRACE_KEYS = ("x", "y", "yaw", "speed", "throttle", "steer", "brake")
+TRACE_ABS = 1e-3  # metres, radians, m/s and control units alike
 
 
 def fingerprints() -> dict[str, dict]:
@@ -52,7 +57,7 @@ def fingerprints() -> dict[str, dict]:
                 "steps": steps, "status": record["status"],
                 "score_composed": record["scores"]["score_composed"],
                 "infractions": {k: len(v) for k, v in record["infractions"].items() if v},
-                "trace_sha256": hashlib.sha256(json.dumps(trace, sort_keys=True).encode()).hexdigest()}
+                "trace": [[round(float(row[k]), 6) for k in TRACE_KEYS] for row in trace[::TRACE_EVERY]]}
     return out
 
 
@@ -61,8 +66,13 @@ def test_drives_match_the_golden_fingerprints():
     want = json.loads(GOLDEN.read_text())
     got = fingerprints()
     assert set(got) == set(want)
-    for key in want:
-        assert got[key] == want[key], key
+    for key, w in want.items():
+        g = got[key]
+        assert {k: g[k] for k in ("steps", "status", "infractions")} == \
+            {k: w[k] for k in ("steps", "status", "infractions")}, key
+        assert g["score_composed"] == pytest.approx(w["score_composed"], rel=1e-9), key
+        for i, (gr, wr) in enumerate(zip(g["trace"], w["trace"], strict=True)):
+            assert gr == pytest.approx(wr, abs=TRACE_ABS), f"{key}: step {i * TRACE_EVERY} {TRACE_KEYS}"
 
 
 def model_fingerprint(world: str, tmp: Path) -> dict:
