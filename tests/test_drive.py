@@ -20,7 +20,13 @@ from deepsight.data.clips import find_clips
 from deepsight.data.samples import SampleBuilder, SampleKey, index_samples
 from deepsight.data.vision_cache import VisionFeatureCache
 from deepsight.drive import DeepSightAgent, LiveFrames, LiveVision
-from deepsight.evaluate import evaluate_agent, predictions_path, resolved_agent_config, trace_path
+from deepsight.evaluate import (
+    agent_summary,
+    evaluate_agent,
+    predictions_path,
+    resolved_agent_config,
+    trace_path,
+)
 from deepsight.lit_module import DeepSightLitModule
 from deepsight.model.deepsight import DeepSightModel
 from deepsight.model.run import RunError, load_run
@@ -382,7 +388,34 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
     for p in preds:
         assert p["head_speed"] > 0
         assert np.array(p["waypoints"]) == pytest.approx(retime(path, p["head_speed"], 0.5), abs=2e-3)
+        assert len(p["hazards"]) == 2 and all(0.0 <= x <= 1.0 for x in p["hazards"])
     assert json.loads(predictions_path(out, ROUTE).with_name("agent.json").read_text())["speed"] == "head"
+
+    # agent.hazard_brake: a replan whose hazard probability reaches it holds at rest
+    flags = iter([[0.9, 0.1], [0.2, 0.3]])
+
+    def hazard_then_clear(self, *args, **kw):
+        preds = well_formed(self, *args, **kw)
+        for p in preds:
+            p.hazards = next(flags)
+        return preds
+
+    monkeypatch.setattr(DeepSightModel, "predict", hazard_then_clear)
+    braked = runs.parent / "eval_brake"
+    with one_thread():
+        evaluate_agent(partial(DeepSightAgent, run=str(runs / "no_wm_no_cot"), hazard_brake=0.5), [ROUTE], braked,
+                       workers=1, max_steps=10, progress=False)
+    held, clear = [json.loads(x) for x in predictions_path(braked, ROUTE).read_text().splitlines()]
+    assert held["hazards"] == [0.9, 0.1] and np.array(held["waypoints"]) == pytest.approx(retime(path, 0.0, 0.5),
+                                                                                          abs=2e-3)
+    assert np.array(clear["waypoints"]) == pytest.approx(retime(path, clear["head_speed"], 0.5), abs=2e-3)
+    agent_json = json.loads(predictions_path(braked, ROUTE).with_name("agent.json").read_text())
+    assert (agent_json["hazard_brake"], agent_json["hazard_held"]) == (0.5, 1)
+    assert agent_summary([ROUTE], braked)["hazard_held"] == 1
+    with pytest.raises(ValueError, match="model.hazard_head"):
+        DeepSightAgent(run=str(trained), hazard_brake=0.5)
+    with pytest.raises(ValueError, match="agent.hazard_brake=1.5"):
+        DeepSightAgent(run=str(runs / "no_wm_no_cot"), hazard_brake=1.5)
     plain = {"_target_": "deepsight.drive.DeepSightAgent", "run": str(runs / "no_wm_no_cot")}
     assert resolved_agent_config(plain)["speed"] == "head"
     assert resolved_agent_config({**plain, "speed": "auto"})["speed"] == "head"

@@ -18,3 +18,6 @@ constrained: true   # grammar-constrained greedy decoding
 # own waypoints; head|min force the head's speed (or the slower of head and plan); plan
 # forces the waypoints. Absent here so that evaluations without it keep their identity
 # (evaluate.json records what auto resolved to)
+# +agent.hazard_brake=P: a run trained with the hazard head (model.hazard_head=true) holds at
+# rest for any replan where one of its flags (agent ahead in the lane, red light) has
+# probability >= P, a safety stop on its own perception; absent (off) for the same reason

@@ -324,6 +324,7 @@ def agent_summary(routes: list[RouteSpec], out_dir: str | Path) -> dict | None:
         for reason, n in x.get("decode_failures", {}).items():
             failures[reason] = failures.get(reason, 0) + int(n)
     cot = sum(int(x.get("cot_fired", 0)) for x in reports)
+    held = sum(int(x.get("hazard_held", 0)) for x in reports)  # agent.hazard_brake's stops
     lat = np.asarray(latencies, float)
     return {
         "routes": len(reports),
@@ -333,6 +334,7 @@ def agent_summary(routes: list[RouteSpec], out_dir: str | Path) -> dict | None:
         "decode_fallback": reports[0].get("fallback", ""),
         "cot_fired": cot,
         "cot_trigger_rate": cot / replans if replans else None,
+        "hazard_held": held,
         "latency_s": {"mean": float(lat.mean()) if len(lat) else None,
                       "p95": float(np.percentile(lat, 95)) if len(lat) else None, "n": int(len(lat))},
         "latency_parts_s": _mean_parts(reports),
@@ -359,6 +361,9 @@ def format_agent(a: dict) -> str:
         lines.append(f"  latency per replan: mean {lat['mean']:.3f} s, p95 {lat['p95']:.3f} s"
                      + ("  (" + ", ".join(f"{k} {v:.3f}" for k, v in a["latency_parts_s"].items()) + ")"
                         if a["latency_parts_s"] else ""))
+    if a.get("hazard_held"):
+        lines.append(f"  held at rest by the hazard brake: {a['hazard_held']} replans "
+                     f"({100 * a['hazard_held'] / max(a['replans'], 1):.1f} %)")
     for reason, n in sorted(a["decode_failure_reasons"].items(), key=lambda kv: -kv[1]):
         lines.append(f"  decode failure x{n}: {reason}")
     return "\n".join(lines)

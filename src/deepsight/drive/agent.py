@@ -24,6 +24,12 @@ drive their longitudinal control by such a head): the plan's path, re-timed to t
 speed (`retime`). "min": the slower of the two, so either can brake. A malformed
 generation keeps its fallback (below) whatever the head says.
 
+`hazard_brake` (off unless given, `+agent.hazard_brake=0.5`): a run trained with the hazard
+head (`model.hazard_head`) holds at rest for the replan whenever one of the head's flags
+(an agent ahead in the lane, a red light) has probability >= this: a safety stop on the
+model's own perception, as InterFuser's safety controller stops on its predicted traffic
+state. Each replan logs the head's probabilities; agent.json counts the held replans.
+
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted
 and reported with its reason. `finish()` returns the route's per-replan log
@@ -91,7 +97,7 @@ class DeepSightAgent:
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
                  threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0,
-                 speed: str = "auto"):
+                 speed: str = "auto", hazard_brake: float | None = None):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -111,6 +117,13 @@ class DeepSightAgent:
             raise ValueError(f"agent.speed={speed}: the run {run} has no target-speed head (train it with "
                              "model.speed_head=true)")
         self.speed_mode = resolve_speed(speed, self.model.cfg.model.speed_head)
+        if hazard_brake is not None:
+            if not 0.0 < float(hazard_brake) <= 1.0:
+                raise ValueError(f"agent.hazard_brake={hazard_brake!r}: must be a probability in (0, 1]")
+            if not self.model.cfg.model.hazard_head:
+                raise ValueError(f"agent.hazard_brake: the run {run} has no hazard head (train it with "
+                                 "model.hazard_head=true)")
+        self.hazard_brake = None if hazard_brake is None else float(hazard_brake)
         inp = self.loaded.inputs
         self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
         self.jpeg_quality = inp.get("jpeg_quality")
@@ -133,6 +146,7 @@ class DeepSightAgent:
         self.log: list[dict[str, Any]] = []
         self.failures: dict[str, int] = {}
         self.cot_fired = 0
+        self.hazard_held = 0
         self.parts: dict[str, float] = {}
 
     @staticmethod
@@ -168,8 +182,13 @@ class DeepSightAgent:
         if pred.cot is not None:
             self.cot_fired += 1
         plan = pred.waypoints
+        v = None
         if self.speed_mode != "plan" and pred.ok:
             v = pred.speed if self.speed_mode == "head" else min(pred.speed, float(plan_speed(plan, self.dt)))
+        if self.hazard_brake is not None and pred.ok and max(pred.hazards) >= self.hazard_brake:
+            v = 0.0
+            self.hazard_held += 1
+        if v is not None:
             plan = retime(plan, v, self.dt)
         self.held.set(plan, obs)
         self.log.append({"frame": t, "t": round(obs.t, 3), "speed": round(float(sample["speed"]), 3),
@@ -178,6 +197,7 @@ class DeepSightAgent:
                          "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in self.held.plan],
                          "ok": bool(pred.ok), "reason": pred.reason, "cot": pred.cot,
                          "head_speed": None if pred.speed is None else round(pred.speed, 3),
+                         "hazards": None if pred.hazards is None else [round(p, 4) for p in pred.hazards],
                          "cot_truncated": bool(pred.cot_truncated), "world_error": None,
                          "latency_s": round(t2 - t0, 5),
                          "latency_parts_s": {k: round(v, 5) for k, v in parts.items()}})
@@ -195,6 +215,7 @@ class DeepSightAgent:
             "agent": self.name, "run": str(self.loaded.run_dir or self.loaded.checkpoint), "speed": self.speed_mode,
             "checkpoint": str(self.loaded.checkpoint), "replan_hz": self.replan_hz, "replans": n,
             "decode_failures": dict(self.failures), "fallback": FALLBACK, "cot_fired": self.cot_fired,
+            "hazard_brake": self.hazard_brake, "hazard_held": self.hazard_held,
             "latency_parts_s": {k: v / max(n, 1) for k, v in self.parts.items()},
             "predictions": self.log,
         }

@@ -206,6 +206,7 @@ class Prediction:
     tokens: list[int] = field(default_factory=list)  # every token after the prompt, forced ones too
     cot_truncated: bool = False  # the CoT hit max_cot_tokens and was closed by force
     speed: float | None = None  # m/s, the speed head's expected value (model.speed_head)
+    hazards: list[float] | None = None  # the hazard head's probabilities, HAZARDS' order (model.hazard_head)
 
 
 @dataclass
@@ -428,6 +429,12 @@ class DeepSightModel(nn.Module):
         v = p @ torch.arange(p.shape[1], dtype=p.dtype, device=p.device)
         return [float(x) for x in v]
 
+    def _hazards(self, h_last: torch.Tensor) -> list[list[float] | None]:
+        """The hazard head's probabilities [B][H] from the prompt's last hidden states [B, H]."""
+        if not self.cfg.model.hazard_head:
+            return [None] * h_last.shape[0]
+        return self.hazard_head(h_last).float().sigmoid().tolist()
+
     def _soft_action_targets(self, index: torch.Tensor) -> torch.Tensor:
         """Soft labels [N, K] for action-token indices [N] (0-based in the action block):
         exp(-d^2 / 2 sigma^2) over the tokens' metric distance d to the target, normalised;
@@ -556,6 +563,7 @@ class DeepSightModel(nn.Module):
         steps = 0
         world = self.world.read(self, d.hidden, d.prompt_ids)  # [B, F, T, D] (features) or None
         speeds = self._speed(d.hidden[:, -1])  # left-padded prompts: the last column is each one's end
+        hazards = self._hazards(d.hidden[:, -1])
         grammars = [self._grammar(constrained, force_cot) for _ in range(B)]
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
@@ -605,8 +613,8 @@ class DeepSightModel(nn.Module):
         preds = [self._finish(parsed[b], tokens[b], float(batch.speed[b]), None if world is None else world[b],
                               action_probs[b] if subcell else None, subcell)
                  for b in range(B)]
-        for p, v in zip(preds, speeds, strict=True):
-            p.speed = v
+        for p, v, hz in zip(preds, speeds, hazards, strict=True):
+            p.speed, p.hazards = v, hz
         return preds
 
     def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None,
