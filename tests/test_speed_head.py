@@ -3,6 +3,8 @@ the agent drives by it (agent.speed)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -114,6 +116,11 @@ def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
         LossWeights(hazard_pos_weight=[1.0])
     with pytest.raises(ConfigError, match="hazard_pos_weight"):
         LossWeights(hazard_pos_weight=[1.0, 0.0])
+    # predict's probabilities undo the weighting: log w off each logit (w = 1: the plain sigmoid)
+    plain, corrected = model.eval().predict(b), other.eval().predict(b)
+    for p, q, lg in zip(plain, corrected, out.hazard_logits.detach(), strict=True):
+        assert p.hazards == pytest.approx(torch.sigmoid(lg).tolist(), abs=1e-5)
+        assert q.hazards == pytest.approx(torch.sigmoid(lg - torch.tensor([0.0, math.log(5.0)])).tolist(), abs=1e-5)
 
 
 def test_samples_carry_the_annotations_hazard_flags(sim_clips):

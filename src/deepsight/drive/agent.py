@@ -28,7 +28,8 @@ generation keeps its fallback (below) whatever the head says.
 head (`model.hazard_head`) holds at rest for the replan whenever one of the head's flags
 (an agent ahead in the lane, a red light) has probability >= this: a safety stop on the
 model's own perception, as InterFuser's safety controller stops on its predicted traffic
-state. Each replan logs the head's probabilities; agent.json counts the held replans.
+state. The probabilities undo `loss.hazard_pos_weight` (`DeepSightModel._hazards`): a head
+trained with positives weighed 6x would otherwise say 0.86 where it means 0.5. Each replan logs the head's probabilities; agent.json counts the held replans.
 
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted

@@ -206,7 +206,7 @@ class Prediction:
     tokens: list[int] = field(default_factory=list)  # every token after the prompt, forced ones too
     cot_truncated: bool = False  # the CoT hit max_cot_tokens and was closed by force
     speed: float | None = None  # m/s, the speed head's expected value (model.speed_head)
-    hazards: list[float] | None = None  # the hazard head's probabilities, HAZARDS' order (model.hazard_head)
+    hazards: list[float] | None = None  # the hazard head's probabilities (pos_weight undone), HAZARDS' order
 
 
 @dataclass
@@ -430,10 +430,13 @@ class DeepSightModel(nn.Module):
         return [float(x) for x in v]
 
     def _hazards(self, h_last: torch.Tensor) -> list[list[float] | None]:
-        """The hazard head's probabilities [B][H] from the prompt's last hidden states [B, H]."""
+        """The hazard head's probabilities [B][H] from the prompt's last hidden states [B, H],
+        corrected for `loss.hazard_pos_weight`: BCE with positives weighed w is minimised by
+        the logit of the odds times w, so log w comes off each logit before the sigmoid."""
         if not self.cfg.model.hazard_head:
             return [None] * h_last.shape[0]
-        return self.hazard_head(h_last).float().sigmoid().tolist()
+        logits = self.hazard_head(h_last).float() - self.hazard_pos_weight.float().log()
+        return logits.sigmoid().tolist()
 
     def _soft_action_targets(self, index: torch.Tensor) -> torch.Tensor:
         """Soft labels [N, K] for action-token indices [N] (0-based in the action block):
