@@ -414,8 +414,9 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
     assert agent_summary([ROUTE], braked)["hazard_held"] == 1
     with pytest.raises(ValueError, match="model.hazard_head"):
         DeepSightAgent(run=str(trained), hazard_brake=0.5)
-    with pytest.raises(ValueError, match="agent.hazard_brake=1.5"):
-        DeepSightAgent(run=str(runs / "no_wm_no_cot"), hazard_brake=1.5)
+    for bad in (1.5, "high"):
+        with pytest.raises(ValueError, match=f"agent.hazard_brake={bad!r}: must be a probability"):
+            DeepSightAgent(run=str(runs / "no_wm_no_cot"), hazard_brake=bad)
     plain = {"_target_": "deepsight.drive.DeepSightAgent", "run": str(runs / "no_wm_no_cot")}
     assert resolved_agent_config(plain)["speed"] == "head"
     assert resolved_agent_config({**plain, "speed": "auto"})["speed"] == "head"

@@ -210,7 +210,7 @@ def test_pretraining_matches_the_golden_fingerprints(renders):
     teacher, hist = train_dino(cfg, renders.images, progress=False)
     got = {f"loss_{h['step']}": h["loss"] for h in hist}
     got["teacher_abs_sum"] = float(sum(q.double().abs().sum() for q in teacher.parameters()))
-    # 1e-4: the eight DINO steps carry a last-bit difference between CPUs up to ~1e-5
+    # 1e-4: a last-bit difference between CPUs grows over the eight DINO steps (1.6e-5 at step 7 measured)
     match_golden("pretrain", "dino", got, rel=1e-4)
     vq = VQVAEConfig(image_size=32, downsamples=2, channels=16, codebook_size=32,
                      pretrain=VQPretrainConfig(steps=12, batch=16, lr=2e-3, warmup_steps=3, restart_every=4))

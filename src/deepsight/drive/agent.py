@@ -29,7 +29,9 @@ head (`model.hazard_head`) holds at rest for the replan whenever one of the head
 (an agent ahead in the lane, a red light) has probability >= this: a safety stop on the
 model's own perception, as InterFuser's safety controller stops on its predicted traffic
 state. The probabilities undo `loss.hazard_pos_weight` (`DeepSightModel._hazards`): a head
-trained with positives weighed 6x would otherwise say 0.86 where it means 0.5. Each replan logs the head's probabilities; agent.json counts the held replans.
+trained with positives weighed 6x would otherwise say 0.86 where it means 0.5. A malformed
+generation keeps its fallback here too. Each replan logs the head's probabilities;
+agent.json counts the held replans.
 
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted
@@ -119,7 +121,8 @@ class DeepSightAgent:
                              "model.speed_head=true)")
         self.speed_mode = resolve_speed(speed, self.model.cfg.model.speed_head)
         if hazard_brake is not None:
-            if not 0.0 < float(hazard_brake) <= 1.0:
+            if isinstance(hazard_brake, bool) or not isinstance(hazard_brake, int | float) \
+                    or not 0.0 < float(hazard_brake) <= 1.0:
                 raise ValueError(f"agent.hazard_brake={hazard_brake!r}: must be a probability in (0, 1]")
             if not self.model.cfg.model.hazard_head:
                 raise ValueError(f"agent.hazard_brake: the run {run} has no hazard head (train it with "
