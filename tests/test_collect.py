@@ -172,3 +172,28 @@ def test_process_pool_and_cli(tmp_path: Path):
     summary = json.loads((tmp_path / SUMMARY_FILE).read_text())
     assert summary["written"] == 2 and summary["failed"] == []
     assert "written 2, skipped 0" in r.stdout
+
+
+def test_dagger_roll_outs_are_summed_by_trigger_and_only_written_ones_count(tmp_path: Path):
+    from deepsight.sim.collect import RouteResult, format_summary, summarise
+
+    def rolled(i: int, status: str, gate: dict | None) -> RouteResult:
+        return RouteResult(i, "HardBreakRoute", f"clip{i}", status, frames=10, gate=gate)
+
+    results = [
+        rolled(0, "written", {"takeovers": {"collisions_vehicle": 2, "stall": 1}, "expert_steps": 30,
+                              "learner_steps": 70, "ended_stuck": True}),
+        rolled(1, "written", {"takeovers": {"collisions_layout": 1, "collisions_vehicle": 1}, "expert_steps": 10,
+                              "learner_steps": 90, "ended_stuck": False}),
+        rolled(2, "failed", {"takeovers": {"red_light": 5}, "expert_steps": 99, "learner_steps": 1,
+                             "ended_stuck": True}),
+    ]
+    s = summarise(results, tmp_path, 1.0)
+    assert s.dagger == {"clips": 2, "learner_steps": 160, "expert_steps": 40, "learner_share": 0.8,
+                        "takeovers": {"collisions_layout": 1, "collisions_vehicle": 3, "stall": 1}, "ended_stuck": 1}
+    text = format_summary(s)
+    assert "DAgger roll-outs written: 2; the learner drove 80.0 % of their 200 steps; expert takeovers 5 " \
+           "(collisions_layout 1, collisions_vehicle 3, stall 1); 1 ended stuck after a collision" in text
+    # an expert-only collection has no DAgger line
+    plain = summarise([rolled(3, "written", None)], tmp_path, 1.0)
+    assert plain.dagger is None and "DAgger" not in format_summary(plain)

@@ -218,6 +218,10 @@ def test_dagger_collection_lets_the_run_drive_and_the_expert_label(trained, tmp_
     assert meta["driver"]["run"] == str(trained) and meta["driver"]["replans"] == 3
     gate = meta["driver"]["gate"]  # who drove each frame is on record
     assert gate["expert_steps"] + gate["learner_steps"] == 15 and gate["enabled"]
+    # and the summary adds it up, takeovers by trigger (a 15-step drive: at most one)
+    assert summary.dagger == {"clips": 1, "learner_steps": gate["learner_steps"], "expert_steps": gate["expert_steps"],
+                              "learner_share": round(gate["learner_steps"] / 15, 4),
+                              "takeovers": gate["takeovers"], "ended_stuck": int(gate["ended_stuck"])}
     assert len(read_anno(clip / "anno" / "00007.json.gz")["expert_plan"]) == 4
     assert meta["driver"]["agent"] == "deepsight.drive.DeepSightAgent" and meta["driver"]["args"] == {}
     # collecting again with other arguments for the agent never counts that clip as done,

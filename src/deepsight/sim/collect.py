@@ -14,8 +14,9 @@ meta.json says it was made the same way (driver, its agent and arguments, DART n
 DAgger gate): a clip made
 otherwise is a failed route naming the difference, and is kept as it is. A route that fails is
 reported with its error (its unfinished clip is removed), never dropped silently. The
-summary (written / skipped / failed with reasons, frames, disk size, per scenario) is
-printed and written to `<out>/collect_summary.json`.
+summary (written / skipped / failed with reasons, frames, disk size, per scenario; for
+DAgger roll-outs, the learner's share of the steps, the expert's takeovers by trigger and the
+roll-outs that ended stuck) is printed and written to `<out>/collect_summary.json`.
 
 From Python (e.g. training, when clips are missing): `collect(cfg_or_args)` with a
 composed `conf/collect.yaml`, a mapping of overrides (`{"routes": "train", "workers": 2}`)
@@ -90,6 +91,7 @@ class RouteResult:
     expert_status: str = ""  # the expert's Bench2Drive status on the route ("" if not finished)
     expert_success: bool | None = None
     noise_steps: int = 0  # frames whose executed control was perturbed (collect noise)
+    gate: dict | None = None  # a DAgger roll-out's GateStats (who drove, takeovers by trigger)
 
 
 @dataclass
@@ -108,6 +110,8 @@ class CollectSummary:
     seconds: float
     per_scenario: dict[str, dict[str, int]]
     expert_not_clean: list[str] = field(default_factory=list)  # clips whose expert run was no success
+    # the DAgger roll-outs written by this call (`dagger_summary`); None without a driver
+    dagger: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -259,6 +263,7 @@ def collect_route(task: RouteTask) -> RouteResult:
                                    "decode_failures": sum(driver.failures.values()),
                                    "gate": {**asdict(gate.cfg), **gate.stats.to_dict(),
                                             "expert_frames": frame_ranges(expert_frames)}}
+                res.gate = gate.stats.to_dict()
             if noise.cfg.enabled:
                 extra["noise"] = {**asdict(noise.cfg), "episodes": noise.episodes,
                                   "steps_perturbed": noise.steps_perturbed}
@@ -445,7 +450,25 @@ def summarise(results: list[RouteResult], out: Path, seconds: float) -> CollectS
         seconds=round(seconds, 2), per_scenario=per,
         expert_not_clean=sorted(f"{r.name} ({r.expert_status})" for r in results
                                 if r.status == "written" and r.expert_success is False),
+        dagger=dagger_summary(results),
     )
+
+
+def dagger_summary(results: Sequence[RouteResult]) -> dict[str, Any] | None:
+    """Over the DAgger roll-outs written in this call: how much the learner drove, the
+    expert's takeovers by trigger, and how many roll-outs ended stuck after a collision
+    (clips skipped as finished before are not re-read). None when no result has a gate."""
+    gates = [r.gate for r in results if r.status == "written" and r.gate is not None]
+    if not gates:
+        return None
+    learner, expert = sum(g["learner_steps"] for g in gates), sum(g["expert_steps"] for g in gates)
+    takeovers: dict[str, int] = {}
+    for g in gates:
+        for k, v in g["takeovers"].items():
+            takeovers[k] = takeovers.get(k, 0) + v
+    return {"clips": len(gates), "learner_steps": learner, "expert_steps": expert,
+            "learner_share": round(learner / max(1, learner + expert), 4),
+            "takeovers": dict(sorted(takeovers.items())), "ended_stuck": sum(bool(g["ended_stuck"]) for g in gates)}
 
 
 def format_summary(s: CollectSummary) -> str:
@@ -459,6 +482,12 @@ def format_summary(s: CollectSummary) -> str:
     ]
     for name, p in s.per_scenario.items():
         lines.append(f"  {name:<42} {p['written']:>7} {p['skipped']:>7} {p['failed']:>6} {p['frames']:>7}")
+    if s.dagger:
+        d = s.dagger
+        took = ", ".join(f"{k} {v}" for k, v in d["takeovers"].items()) or "none"
+        lines.append(f"  DAgger roll-outs written: {d['clips']}; the learner drove {100 * d['learner_share']:.1f} % "
+                     f"of their {d['learner_steps'] + d['expert_steps']} steps; expert takeovers "
+                     f"{sum(d['takeovers'].values())} ({took}); {d['ended_stuck']} ended stuck after a collision")
     if s.expert_not_clean:
         lines.append(f"  {len(s.expert_not_clean)} clips whose drive was not a success "
                      f"(kept; meta.json has the record): {', '.join(s.expert_not_clean)}")
