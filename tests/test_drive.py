@@ -190,6 +190,38 @@ def test_agent_subcell_reaches_the_model_and_is_checked(trained, tmp_path, monke
             DeepSightAgent(run=str(trained), subcell=bad)
 
 
+def test_agent_path_route_drives_the_centre_line_at_the_plans_speed(trained, tmp_path, monkeypatch):
+    """+agent.path=route (a diagnostic): every well-formed replan hands the follower the
+    route's centre line ahead, spaced by the plan's own speed, not the plan's path; a
+    malformed one keeps its fallback; a bad value is refused, naming the key."""
+    from deepsight.geometry import plan_speed
+
+    path = np.array([[1.0, 0.5], [2.0, 1.5], [3.0, 3.0], [4.0, 4.5]], np.float32)  # veers left
+    original = DeepSightModel.predict
+
+    def veering(self, *args, **kw):
+        preds = original(self, *args, **kw)
+        for p in preds:
+            p.ok, p.reason, p.waypoints = True, None, path.copy()
+        return preds
+
+    monkeypatch.setattr(DeepSightModel, "predict", veering)
+    with one_thread():
+        evaluate_agent(partial(DeepSightAgent, run=str(trained), path="route"), [ROUTE], tmp_path / "r",
+                       workers=1, max_steps=10, progress=False)
+    preds = [json.loads(x) for x in predictions_path(tmp_path / "r", ROUTE).read_text().splitlines()]
+    assert len(preds) == 2
+    v = float(plan_speed(path, 0.5))
+    for p in preds:
+        wp = np.array(p["waypoints"])
+        legs = np.linalg.norm(np.diff(np.vstack([[0.0, 0.0], wp]), axis=0), axis=1)
+        assert legs[1:] == pytest.approx(np.full(3, v * 0.5), abs=0.05)  # the plan's speed ...
+        assert np.abs(wp[:, 1]).max() < 0.5  # ... along the (straight) route, not the veering path
+    assert json.loads(predictions_path(tmp_path / "r", ROUTE).with_name("agent.json").read_text())["path"] == "route"
+    with pytest.raises(ValueError, match="agent.path='lane': must be one of"):
+        DeepSightAgent(run=str(trained), path="lane")
+
+
 def test_evaluate_cli_drives_a_run_and_writes_videos(trained, tmp_path):
     out = tmp_path / "eval"
     args = [sys.executable, "-m", "deepsight.evaluate", "agent=deepsight", f"agent.run={trained}", "routes=dev10",

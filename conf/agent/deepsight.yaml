@@ -21,3 +21,7 @@ constrained: true   # grammar-constrained greedy decoding
 # +agent.hazard_brake=P: a run trained with the hazard head (model.hazard_head=true) holds at
 # rest for any replan where one of its flags (agent ahead in the lane, red light) has
 # probability >= P, a safety stop on its own perception; absent (off) for the same reason
+# +agent.path=route (a diagnostic, not the paper's agent): drive the route's centre line
+# (what constant speed follows) at the run's own speed (head or plan) instead of the plan's
+# path, to split the score lost to where the plan goes from the score lost to when it
+# brakes; absent (plan) for the same reason

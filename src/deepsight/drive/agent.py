@@ -24,6 +24,13 @@ drive their longitudinal control by such a head): the plan's path, re-timed to t
 speed (`retime`). "min": the slower of the two, so either can brake. A malformed
 generation keeps its fallback (below) whatever the head says.
 
+`path` (a diagnostic, not the paper's agent; `+agent.path=route`): "plan" (default) drives
+the plan's own path; "route" drives the route's centre line instead (what constant speed
+follows), timed by the speed above (the head's, or the plan's own): the model decides only
+how fast. Against the same run with its own path it splits the score lost to where the
+plan goes (turns cut, lanes left) from the score lost to when it brakes. A malformed
+generation keeps its fallback here too.
+
 `hazard_brake` (off unless given, `+agent.hazard_brake=0.5`): a run trained with the hazard
 head (`model.hazard_head`) holds at rest for the replan whenever one of the head's flags
 (an agent ahead in the lane, a red light) has probability >= this: a safety stop on the
@@ -54,7 +61,7 @@ from deepsight.data.samples import SampleBuilder, SampleKey
 from deepsight.drive.live import LiveFrames, LiveVision
 from deepsight.geometry import plan_speed
 from deepsight.model.run import RunError, find_checkpoint, load_run
-from deepsight.sim.agents import HeldPlan
+from deepsight.sim.agents import HeldPlan, RouteAhead
 from deepsight.sim.controller import aim_point
 from deepsight.sim.routes import RouteSpec
 from deepsight.sim.state import MapGeometry, Observation, Trajectory
@@ -66,6 +73,7 @@ FALLBACK = "constant velocity straight ahead at the current speed"
 # (never) or open (always): a diagnostic of what the CoT does to the plan, not a paper row
 COT_MODES: dict[str, bool | None] = {"adaptive": None, "never": False, "always": True}
 SPEED_MODES = ("auto", "plan", "head", "min")
+PATH_MODES = ("plan", "route")
 
 
 def resolve_speed(speed: str, speed_head: bool) -> str:
@@ -100,7 +108,7 @@ class DeepSightAgent:
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
                  threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0,
-                 speed: str = "auto", hazard_brake: float | None = None):
+                 speed: str = "auto", hazard_brake: float | None = None, path: str = "plan"):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -112,6 +120,10 @@ class DeepSightAgent:
             raise ValueError(f"agent.subcell={subcell!r}: must be a whole number of cells >= 0 (0 = cell centres)")
         self.subcell = int(subcell)
         resolve_speed(speed, False)  # a bad value fails before the run loads
+        if path not in PATH_MODES:
+            raise ValueError(f"agent.path={path!r}: must be one of {PATH_MODES}")
+        self.path = path
+        self.route: RouteAhead | None = None
         if threads:
             torch.set_num_threads(int(threads))
         self.loaded = load_run(run, checkpoint)
@@ -167,6 +179,7 @@ class DeepSightAgent:
 
     def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
         self._reset_state()
+        self.route = RouteAhead(geometry.route) if self.path == "route" else None
 
     @torch.no_grad()
     def _replan(self, t: int, obs: Observation) -> None:
@@ -192,7 +205,10 @@ class DeepSightAgent:
         if self.hazard_brake is not None and pred.ok and max(pred.hazards) >= self.hazard_brake:
             v = 0.0
             self.hazard_held += 1
-        if v is not None:
+        if self.route is not None and pred.ok:
+            v = float(plan_speed(plan, self.dt)) if v is None else v
+            plan = self.route.points(obs, max(v, 0.0) * self.dt * np.arange(1, len(plan) + 1))
+        elif v is not None:
             plan = retime(plan, v, self.dt)
         self.held.set(plan, obs)
         self.log.append({"frame": t, "t": round(obs.t, 3), "speed": round(float(sample["speed"]), 3),
@@ -217,6 +233,7 @@ class DeepSightAgent:
         n = len(self.log)
         return {
             "agent": self.name, "run": str(self.loaded.run_dir or self.loaded.checkpoint), "speed": self.speed_mode,
+            "path": self.path,
             "checkpoint": str(self.loaded.checkpoint), "replan_hz": self.replan_hz, "replans": n,
             "decode_failures": dict(self.failures), "fallback": FALLBACK, "cot_fired": self.cot_fired,
             "hazard_brake": self.hazard_brake, "hazard_held": self.hazard_held,

@@ -53,6 +53,25 @@ class ExpertAgent:
         return self.expert.last_action
 
 
+class RouteAhead:
+    """The route's centre line ahead of the ego: points at given distances along it from
+    the ego's projection, in the ego frame. The projection only moves forward (a window
+    around the last one), so a route that passes near itself is not skipped ahead."""
+
+    def __init__(self, route: np.ndarray):
+        self.frame = RouteFrame(route)
+        self.s = 0.0
+
+    def points(self, obs: Observation, distances: np.ndarray) -> np.ndarray:
+        """[N, 2] ego-frame points `distances` metres ahead along the route."""
+        fr = self.frame
+        s, _, _ = fr.project(np.array([obs.ego.x, obs.ego.y]), self.s - 5.0, self.s + 40.0)
+        self.s = max(self.s, float(s[0]))
+        pts = fr.poses(np.minimum(self.s + np.asarray(distances, float), fr.length + 30.0),
+                       np.zeros(len(distances)))
+        return to_ego(pts, obs.ego.x, obs.ego.y, obs.ego.yaw)
+
+
 class ConstantSpeedAgent:
     """Follows the route's centre line at a constant speed and never brakes for anything:
     the baseline a real scenario must punish (collisions, red lights, stop signs)."""
@@ -64,20 +83,14 @@ class ConstantSpeedAgent:
             raise ValueError(f"constant_speed: speed must be positive, got {speed}")
         self.speed, self.horizon, self.dt = float(speed), int(horizon), float(dt)
         self.sensors: set[str] = set()
-        self.frame: RouteFrame | None = None
-        self.s = 0.0
+        self.route: RouteAhead | None = None
 
     def reset(self, route: RouteSpec, geometry: MapGeometry) -> None:
-        self.frame = RouteFrame(geometry.route)
-        self.s = 0.0
+        self.route = RouteAhead(geometry.route)
 
     def act(self, obs: Observation) -> Trajectory:
-        fr = self.frame
-        s, _, _ = fr.project(np.array([obs.ego.x, obs.ego.y]), self.s - 5.0, self.s + 40.0)
-        self.s = max(self.s, float(s[0]))
-        ahead = self.s + self.speed * self.dt * np.arange(1, self.horizon + 1)
-        pts = fr.poses(np.minimum(ahead, fr.length + 30.0), np.zeros(self.horizon))
-        return Trajectory(to_ego(pts, obs.ego.x, obs.ego.y, obs.ego.yaw), self.dt)
+        ahead = self.speed * self.dt * np.arange(1, self.horizon + 1)
+        return Trajectory(self.route.points(obs, ahead), self.dt)
 
 
 class ScriptedAgent:
