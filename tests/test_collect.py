@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +16,7 @@ from omegaconf import OmegaConf, open_dict
 from deepsight.data.clips import folder_fingerprint, read_anno
 from deepsight.sim.clip_writer import FOLDERS, is_complete
 from deepsight.sim.collect import (
+    HISTORY_FILE,
     SUMMARY_FILE,
     _overrides,
     _round_robin,
@@ -69,6 +71,20 @@ def test_clips_are_written(collected):
     on_disk = json.loads((out / SUMMARY_FILE).read_text())
     assert on_disk["written"] == 2 and sum(p["written"] for p in on_disk["per_scenario"].values()) == 2
     assert on_disk["bytes_written"] == sum(f.stat().st_size for c in clips for f in c.rglob("*") if f.is_file())
+    history = [json.loads(x) for x in (out / HISTORY_FILE).read_text().splitlines()]
+    assert len(history) == 1 and history[0]["written"] == 2 and history[0]["finished"]
+
+
+def test_a_second_collection_keeps_the_first_ones_record(collected, tmp_path: Path):
+    """Collecting again into the same folder (a DAgger round, a collection beside another)
+    rewrites collect_summary.json but appends to the history: the first record stays."""
+    out = tmp_path / "clips"
+    shutil.copytree(collected[0], out)  # the shared fixture's folder stays as it was
+    again = collect(compose_config([f"out={out}", "workers=1", "max_routes=2", f"max_steps={STEPS}"]))
+    assert again.written == 0 and again.skipped == 2
+    history = [json.loads(x) for x in (out / HISTORY_FILE).read_text().splitlines()]
+    assert [(h["written"], h["skipped"]) for h in history] == [(2, 0), (0, 2)]
+    assert json.loads((out / SUMMARY_FILE).read_text())["skipped"] == 2
 
 
 def test_clip_content(collected):
@@ -158,7 +174,7 @@ def test_a_failing_route_is_reported(tmp_path: Path):
     f = summary.failed[0]
     assert f["route_id"] == first.id and "no_such_parameter" in f["error"]
     left = sorted(p.name for p in tmp_path.iterdir())
-    assert len(left) == 2 and SUMMARY_FILE in left  # the summary and the one good clip: no leftovers
+    assert len(left) == 3 and {SUMMARY_FILE, HISTORY_FILE} <= set(left)  # and the one good clip: no leftovers
     assert not any(name.startswith(first.scenario + "_") for name in left)
     assert summary.per_scenario[first.scenario]["failed"] == 1
 

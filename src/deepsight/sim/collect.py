@@ -16,7 +16,10 @@ otherwise is a failed route naming the difference, and is kept as it is. A route
 reported with its error (its unfinished clip is removed), never dropped silently. The
 summary (written / skipped / failed with reasons, frames, disk size, per scenario; for
 DAgger roll-outs, the learner's share of the steps, the expert's takeovers by trigger and the
-roll-outs that ended stuck) is printed and written to `<out>/collect_summary.json`.
+roll-outs that ended stuck) is printed and written to `<out>/collect_summary.json`; every
+collection into a folder also appends its summary, stamped, to `<out>/collect_history.jsonl`,
+so a later round (or a collection beside it) into the same folder does not erase the record
+of an earlier one.
 
 From Python (e.g. training, when clips are missing): `collect(cfg_or_args)` with a
 composed `conf/collect.yaml`, a mapping of overrides (`{"routes": "train", "workers": 2}`)
@@ -52,7 +55,8 @@ from deepsight.sim.sensors import SensorConfig, SensorSuite
 from deepsight.sim.state import Control
 from deepsight.sim.weather import make_weather
 
-SUMMARY_FILE = "collect_summary.json"
+SUMMARY_FILE = "collect_summary.json"  # the latest collection into the folder
+HISTORY_FILE = "collect_history.jsonl"  # every collection into it, one line each
 
 
 DEFAULT_DRIVER_AGENT = "deepsight.drive.DeepSightAgent"  # what drove DAgger clips whose meta.json names none
@@ -416,7 +420,10 @@ def collect(cfg_or_args: Any = None) -> CollectSummary:
                 _tick(bar, results)
     bar.close()
     summary = summarise(results, out, time.perf_counter() - t0)
-    (out / SUMMARY_FILE).write_text(json.dumps(summary.to_dict(), indent=1))
+    record = summary.to_dict()
+    (out / SUMMARY_FILE).write_text(json.dumps(record, indent=1))
+    with open(out / HISTORY_FILE, "a") as f:  # one write per line: collections beside each other stay whole
+        f.write(json.dumps({"finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **record}) + "\n")
     print(format_summary(summary))
     return summary
 
@@ -493,7 +500,7 @@ def format_summary(s: CollectSummary) -> str:
                      f"(kept; meta.json has the record): {', '.join(s.expert_not_clean)}")
     for f in s.failed:
         lines.append(f"  FAILED route {f['route_id']} ({f['clip']}): {f['error']}")
-    lines.append(f"  summary: {Path(s.out) / SUMMARY_FILE}")
+    lines.append(f"  summary: {Path(s.out) / SUMMARY_FILE} (every collection into the folder: {HISTORY_FILE})")
     return "\n".join(lines)
 
 
