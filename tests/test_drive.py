@@ -453,6 +453,29 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
     for bad in (1.5, "high"):
         with pytest.raises(ValueError, match=f"agent.hazard_brake={bad!r}: must be a probability"):
             DeepSightAgent(run=str(runs / "no_wm_no_cot"), hazard_brake=bad)
+
+    # agent.speed_quantile: the head's speed is read as that quantile of its distribution
+    from deepsight.drive.agent import head_quantile
+
+    monkeypatch.setattr(DeepSightModel, "predict", well_formed)
+    cautious = runs.parent / "eval_quantile"
+    with one_thread():
+        evaluate_agent(partial(DeepSightAgent, run=str(runs / "no_wm_no_cot"), speed_quantile=0.3), [ROUTE],
+                       cautious, workers=1, max_steps=10, progress=False)
+    for p, mean in zip([json.loads(x) for x in predictions_path(cautious, ROUTE).read_text().splitlines()],
+                       [p["head_speed"] for p in preds], strict=True):
+        assert p["head_speed"] == pytest.approx(mean, abs=1e-3)  # the same head, logged as before ...
+        assert 0.0 <= p["head_quantile_speed"] != p["head_speed"]  # ... read at its 30 % quantile
+        assert np.array(p["waypoints"]) == pytest.approx(retime(path, p["head_quantile_speed"], 0.5), abs=2e-3)
+    assert json.loads(predictions_path(cautious, ROUTE).with_name("agent.json").read_text())["speed_quantile"] == 0.3
+    with pytest.raises(ValueError, match="agent.speed_quantile reads the target-speed head"):
+        DeepSightAgent(run=str(trained), speed_quantile=0.3)  # a run without the head
+    with pytest.raises(ValueError, match="agent.speed_quantile reads the target-speed head"):
+        DeepSightAgent(run=str(runs / "no_wm_no_cot"), speed="plan", speed_quantile=0.3)
+    with pytest.raises(ValueError, match=r"agent.speed_quantile=1.0: must be a probability in \(0, 1\)"):
+        DeepSightAgent(run=str(runs / "no_wm_no_cot"), speed_quantile=1.0)
+    assert head_quantile([0.0, 1.0], 0.5) == pytest.approx(1.0)
+
     plain = {"_target_": "deepsight.drive.DeepSightAgent", "run": str(runs / "no_wm_no_cot")}
     assert resolved_agent_config(plain)["speed"] == "head"
     assert resolved_agent_config({**plain, "speed": "auto"})["speed"] == "head"

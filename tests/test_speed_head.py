@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from deepsight.drive.agent import retime
+from deepsight.drive.agent import head_quantile, retime
 from deepsight.geometry import plan_speed
 from deepsight.model.config import ConfigError, LossWeights
 from deepsight.model.deepsight import two_hot
@@ -53,6 +53,8 @@ def test_speed_head_adds_its_loss_and_predicts_an_expected_speed(tmp_path):
         p = model(b).speed_logits.softmax(-1)
     expect = (p @ torch.arange(13.0)).tolist()
     assert [q.speed for q in preds] == pytest.approx(expect, abs=1e-4)
+    for q, row in zip(preds, p, strict=True):  # and carries the distribution the mean came from
+        assert q.speed_probs == pytest.approx(row.tolist(), abs=1e-5) and len(q.speed_probs) == 13
     # and it learns: a few steps on one batch move the expectation towards the labels
     label = plan_speed(b.waypoints, 0.5)
     model.train()
@@ -82,6 +84,18 @@ def test_retime_drives_the_plans_path_at_the_given_speed():
     assert float(plan_speed(straight, 0.5)) == pytest.approx(6.0)  # extrapolated past the plan's end
     assert retime(plan, 0.0, 0.5) == pytest.approx(np.zeros((4, 2)))  # the head brakes: the plan holds
     assert retime(np.zeros((4, 2)), 2.0, 0.5) == pytest.approx(np.array([[1.0, 0], [2, 0], [3, 0], [4, 0]]))
+
+
+def test_head_quantile_reads_the_speed_below_which_the_head_puts_that_probability():
+    two_hot_5_3 = [0.0] * 5 + [0.7, 0.3] + [0.0] * 3  # the label 5.3 m/s, as two_hot writes it
+    assert head_quantile(two_hot_5_3, 0.5) == pytest.approx(4.5 + 0.5 / 0.7)  # ~5.21, near the mean
+    torn = [0.4, 0, 0, 0, 0, 0, 0, 0, 0.6]  # stop (0.4) or go on at 8 m/s (0.6): mean 4.8, neither
+    assert head_quantile(torn, 0.3) == pytest.approx(0.25)  # a cautious readout brakes
+    assert head_quantile(torn, 0.05) == 0.0  # (clamped at 0 m/s)
+    assert head_quantile(torn, 0.5) == pytest.approx(7.5 + 0.1 / 0.6)  # the median goes on
+    assert head_quantile([2.0, 2.0], 0.5) == pytest.approx(0.5)  # unnormalised masses are normalised
+    quantiles = [head_quantile(torn, q) for q in (0.1, 0.45, 0.7, 0.95)]
+    assert quantiles == sorted(quantiles)
 
 
 def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):

@@ -25,3 +25,6 @@ constrained: true   # grammar-constrained greedy decoding
 # (what constant speed follows) at the run's own speed (head or plan) instead of the plan's
 # path, to split the score lost to where the plan goes from the score lost to when it
 # brakes; absent (plan) for the same reason
+# +agent.speed_quantile=Q: read the target-speed head's speed as the Q-quantile of its
+# distribution instead of its expected value (a cautious readout where the head is torn
+# between braking and going on; needs the head); absent (the mean) for the same reason

@@ -24,6 +24,12 @@ drive their longitudinal control by such a head): the plan's path, re-timed to t
 speed (`retime`). "min": the slower of the two, so either can brake. A malformed
 generation keeps its fallback (below) whatever the head says.
 
+`speed_quantile` (off unless given, `+agent.speed_quantile=0.3`): read the head's speed as
+that quantile of its distribution instead of its expected value (`head_quantile`): where
+the head is torn between braking and going on, the mean is a speed neither choice would
+drive, and a low quantile brakes when braking is likely, a cautious readout of the same
+trained head (no retraining). Needs a head (`speed` head or min).
+
 `path` (a diagnostic, not the paper's agent; `+agent.path=route`): "plan" (default) drives
 the plan's own path; "route" drives the route's centre line instead (what constant speed
 follows), timed by the speed above (the head's, or the plan's own): the model decides only
@@ -94,6 +100,17 @@ def run_has_speed_head(run: str, checkpoint: str = "last") -> bool:
     return bool(((hp.get("model_config") or {}).get("model") or {}).get("speed_head", False))
 
 
+def head_quantile(probs: list[float], q: float) -> float:
+    """The q-quantile (m/s) of a speed head's distribution over whole m/s bins, each bin's
+    mass spread evenly over [k - 0.5, k + 0.5] (the two-hot labels put a speed between
+    its two bins), clamped at 0: the speed below which the head puts probability q."""
+    p = np.clip(np.asarray(probs, dtype=np.float64), 0.0, None)
+    cdf = np.cumsum(p) / p.sum()
+    k = int(np.searchsorted(cdf, q))  # the first bin whose CDF reaches q
+    below = cdf[k - 1] if k > 0 else 0.0
+    return max(0.0, k - 0.5 + (q - below) / max(p[k] / p.sum(), 1e-12))
+
+
 def retime(plan: np.ndarray, speed: float, dt: float) -> np.ndarray:
     """The plan's path [A, 2] driven at `speed` m/s: the points speed * dt * k (k = 1..A)
     metres along [origin, plan...], extrapolated past its end (straight ahead when the
@@ -108,7 +125,8 @@ class DeepSightAgent:
 
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
                  threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0,
-                 speed: str = "auto", hazard_brake: float | None = None, path: str = "plan"):
+                 speed: str = "auto", hazard_brake: float | None = None, path: str = "plan",
+                 speed_quantile: float | None = None):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -132,6 +150,14 @@ class DeepSightAgent:
             raise ValueError(f"agent.speed={speed}: the run {run} has no target-speed head (train it with "
                              "model.speed_head=true)")
         self.speed_mode = resolve_speed(speed, self.model.cfg.model.speed_head)
+        if speed_quantile is not None:
+            if isinstance(speed_quantile, bool) or not isinstance(speed_quantile, int | float) \
+                    or not 0.0 < float(speed_quantile) < 1.0:
+                raise ValueError(f"agent.speed_quantile={speed_quantile!r}: must be a probability in (0, 1)")
+            if self.speed_mode == "plan":
+                raise ValueError(f"agent.speed_quantile reads the target-speed head: the run {run} drives by its "
+                                 "plan (agent.speed=plan, or a run without model.speed_head)")
+        self.speed_quantile = None if speed_quantile is None else float(speed_quantile)
         if hazard_brake is not None:
             if isinstance(hazard_brake, bool) or not isinstance(hazard_brake, int | float) \
                     or not 0.0 < float(hazard_brake) <= 1.0:
@@ -200,8 +226,11 @@ class DeepSightAgent:
             self.cot_fired += 1
         plan = pred.waypoints
         v = None
+        head_v = pred.speed
+        if self.speed_quantile is not None and pred.speed_probs is not None:
+            head_v = head_quantile(pred.speed_probs, self.speed_quantile)
         if self.speed_mode != "plan" and pred.ok:
-            v = pred.speed if self.speed_mode == "head" else min(pred.speed, float(plan_speed(plan, self.dt)))
+            v = head_v if self.speed_mode == "head" else min(head_v, float(plan_speed(plan, self.dt)))
         if self.hazard_brake is not None and pred.ok and max(pred.hazards) >= self.hazard_brake:
             v = 0.0
             self.hazard_held += 1
@@ -217,6 +246,7 @@ class DeepSightAgent:
                          "waypoints": [[round(float(x), 3), round(float(y), 3)] for x, y in self.held.plan],
                          "ok": bool(pred.ok), "reason": pred.reason, "cot": pred.cot,
                          "head_speed": None if pred.speed is None else round(pred.speed, 3),
+                         **({} if self.speed_quantile is None else {"head_quantile_speed": round(head_v, 3)}),
                          "hazards": None if pred.hazards is None else [round(p, 4) for p in pred.hazards],
                          "cot_truncated": bool(pred.cot_truncated), "world_error": None,
                          "latency_s": round(t2 - t0, 5),
@@ -233,7 +263,7 @@ class DeepSightAgent:
         n = len(self.log)
         return {
             "agent": self.name, "run": str(self.loaded.run_dir or self.loaded.checkpoint), "speed": self.speed_mode,
-            "path": self.path,
+            "path": self.path, "speed_quantile": self.speed_quantile,
             "checkpoint": str(self.loaded.checkpoint), "replan_hz": self.replan_hz, "replans": n,
             "decode_failures": dict(self.failures), "fallback": FALLBACK, "cot_fired": self.cot_fired,
             "hazard_brake": self.hazard_brake, "hazard_held": self.hazard_held,

@@ -206,6 +206,7 @@ class Prediction:
     tokens: list[int] = field(default_factory=list)  # every token after the prompt, forced ones too
     cot_truncated: bool = False  # the CoT hit max_cot_tokens and was closed by force
     speed: float | None = None  # m/s, the speed head's expected value (model.speed_head)
+    speed_probs: list[float] | None = None  # the head's distribution over 0..speed_max m/s (readouts)
     hazards: list[float] | None = None  # the hazard head's probabilities (pos_weight undone), HAZARDS' order
 
 
@@ -421,13 +422,14 @@ class DeepSightModel(nn.Module):
         return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits,
                                hazard_logits)
 
-    def _speed(self, h_last: torch.Tensor) -> list[float | None]:
-        """The speed head's expected value (m/s) from the prompt's last hidden states [B, H]."""
+    def _speed(self, h_last: torch.Tensor) -> list[tuple[float, list[float]] | None]:
+        """The speed head's expected value (m/s) and its distribution over the whole m/s bins,
+        from the prompt's last hidden states [B, H]."""
         if not self.cfg.model.speed_head:
             return [None] * h_last.shape[0]
         p = self.speed_head(h_last).float().softmax(-1)  # [B, S]
         v = p @ torch.arange(p.shape[1], dtype=p.dtype, device=p.device)
-        return [float(x) for x in v]
+        return [(float(x), row) for x, row in zip(v, p.tolist(), strict=True)]
 
     def _hazards(self, h_last: torch.Tensor) -> list[list[float] | None]:
         """The hazard head's probabilities [B][H] from the prompt's last hidden states [B, H],
@@ -617,7 +619,9 @@ class DeepSightModel(nn.Module):
                               action_probs[b] if subcell else None, subcell)
                  for b in range(B)]
         for p, v, hz in zip(preds, speeds, hazards, strict=True):
-            p.speed, p.hazards = v, hz
+            if v is not None:
+                p.speed, p.speed_probs = v
+            p.hazards = hz
         return preds
 
     def _finish(self, p: _Parsed, tokens: list[int], speed: float, world: torch.Tensor | None,
