@@ -410,10 +410,12 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
         return preds
 
     with one_thread():
-        rec = train_run(runs, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true")
+        rec = train_run(runs, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true",
+                        "model.scene_head=true")
         assert rec["metrics"]["val/loss_speed"] > 0 and rec["metrics"]["val/speed_mae_head"] >= 0
         assert rec["metrics"]["val/loss_hazard"] > 0  # the training samples carry the hazard flags
         assert {"val/hazard_bacc_agent_ahead", "val/hazard_bacc_red_light"} <= set(rec["metrics"])
+        assert rec["metrics"]["val/loss_scene"] > 0 and "val/scene_bacc_should_brake" in rec["metrics"]
         monkeypatch.setattr(DeepSightModel, "predict", well_formed)
         out = runs.parent / "eval"
         # speed left at auto: a run with the head drives by it

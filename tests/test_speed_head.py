@@ -192,3 +192,65 @@ def test_hazard_validation_scores_balanced_accuracy_per_flag():
     m.reset()
     m.update(torch.tensor([[1.0, 1.0], [-1.0, -1.0]]), torch.tensor([[1.0, 1.0], [0.0, 0.0]]))
     assert m.compute() == {"agent_ahead": 1.0, "red_light": 1.0}
+
+
+def test_scene_head_learns_the_annotations_cues_and_the_experts_braking_decision(tmp_path, sim_clips):
+    """model.scene_head: one BCE logit per scene cue and one for should_brake, read from the
+    annotation (a clip without scene labels is an error naming the file and the keys)."""
+    import gzip
+    import json
+    import shutil
+
+    from deepsight.conventions import CUES, SCENE_FLAGS
+    from deepsight.data.clips import ClipError, find_clips
+    from deepsight.data.samples import SampleBuilder, SampleKey
+    from deepsight.data.scene_facts import scene_flags
+    from deepsight.model.processor import SampleError
+
+    clips = find_clips(sim_clips).clips
+    b = SampleBuilder(clips, ["rgb_front"], load_images=False, scene=True, pad_history=True)
+    seen = np.zeros(len(SCENE_FLAGS))
+    for c in range(len(clips)):
+        for f in range(0, 60, 5):
+            flags = b(SampleKey(c, f))["scene"]
+            a = clips[c].anno(f)
+            assert flags.tolist() == [float(x in a["scene_labels"]["cues"]) for x in CUES] + [float(a["should_brake"])]
+            seen += flags
+    assert seen.sum() > 0  # the fixture's routes show some cue, so the labels are not all zero
+
+    class _A:
+        def __init__(self, anno):
+            self.a = anno
+
+        def anno(self, frame):
+            return self.a
+
+    got = scene_flags(_A({"scene_labels": {"cues": ["walker_crossing", "junction"]}, "should_brake": 1}), 0)
+    assert [SCENE_FLAGS[i] for i in np.flatnonzero(got)] == ["walker_crossing", "junction", "should_brake"]
+    with pytest.raises(KeyError, match="'flying_saucer'"):
+        scene_flags(_A({"scene_labels": {"cues": ["flying_saucer"]}, "should_brake": 0}), 0)
+    # a clip whose annotation lacks the scene labels: the error names the file
+    bad = tmp_path / "clips"
+    shutil.copytree(clips[0].path, bad / clips[0].path.name)
+    anno = bad / clips[0].path.name / "anno" / "00010.json.gz"
+    rec = json.loads(gzip.open(anno).read())
+    del rec["scene_labels"]
+    anno.write_bytes(gzip.compress(json.dumps(rec).encode()))
+    with pytest.raises(ClipError, match=r"anno/00010.json.gz: 'scene_labels'.*scene head"):
+        SampleBuilder(find_clips(bad).clips, ["rgb_front"], load_images=False, scene=True, pad_history=True)(
+            SampleKey(0, 10))
+
+    torch.manual_seed(0)
+    model = tiny_model(tmp_path, world="none", cot=False, scene_head=True, loss=LossWeights(scene=0.5))
+    proc = model.make_processor()
+    samples = [make_sample(i, model.cfg) for i in range(3)]
+    with pytest.raises(SampleError, match="key 'scene' missing"):
+        proc(samples)
+    y = np.zeros((3, len(SCENE_FLAGS)), np.float32)
+    y[0, -1] = y[1, 0] = 1.0
+    batch = proc([{**s, "scene": f} for s, f in zip(samples, y, strict=True)])
+    out = model(batch)
+    assert set(out.losses) == {"traj", "scene"} and out.scene_logits.shape == (3, len(SCENE_FLAGS))
+    want = torch.nn.functional.binary_cross_entropy_with_logits(out.scene_logits, torch.from_numpy(y))
+    assert float(out.losses["scene"]) == pytest.approx(float(want))
+    assert torch.allclose(out.loss, out.losses["traj"] + 0.5 * out.losses["scene"])

@@ -90,6 +90,9 @@ LONG_TAIL_CUES = (
 )
 CONTEXT_CUES = ("oncoming_traffic", "junction", "merging_traffic", "yellow_light", "green_light")
 CUES = LONG_TAIL_CUES + CONTEXT_CUES
+# the scene head's outputs (model.scene_head), in order: the cues and the expert's decision
+# to slow or stop (Bench2Drive's should_brake); labels in deepsight.data.scene_facts
+SCENE_FLAGS = (*CUES, "should_brake")
 EXPERT_ACTIONS = (
     "follow_lane", "accelerate", "decelerate", "stop", "overtake_left", "overtake_right",
     "return_to_lane", "yield_emergency", "wait_gap", "turn_left", "turn_right",

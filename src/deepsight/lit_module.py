@@ -11,7 +11,7 @@ import lightning as L
 import numpy as np
 import torch
 
-from deepsight.conventions import constant_velocity
+from deepsight.conventions import SCENE_FLAGS, constant_velocity
 from deepsight.data.scene_facts import HAZARDS
 from deepsight.geometry import plan_speed
 from deepsight.metrics.open_loop import collision_flags, l2_errors
@@ -56,7 +56,10 @@ class DeepSightLitModule(L.LightningModule):
         self.val_open_loop = OpenLoopValidation(dt=model.cfg.actions.dt)  # gathered across ranks under DDP
         self.decode_failures: dict[str, int] = {}  # reason -> count, of the last validation
         self.start_step = 0  # > 0 when the run resumed from a checkpoint
-        self.val_hazard = HazardValidation(HAZARDS) if model.cfg.model.hazard_head else None
+        # the flag heads' balanced accuracy per flag: head name -> its metric (logged as
+        # val/<head>_bacc_<flag>)
+        heads = {"hazard": (model.cfg.model.hazard_head, HAZARDS), "scene": (model.cfg.model.scene_head, SCENE_FLAGS)}
+        self.val_flags = torch.nn.ModuleDict({name: HazardValidation(flags) for name, (on, flags) in heads.items() if on})
 
     def on_train_start(self) -> None:
         self.start_step = self.trainer.global_step
@@ -72,8 +75,8 @@ class DeepSightLitModule(L.LightningModule):
     def on_validation_epoch_start(self) -> None:
         self.val_open_loop.reset()
         self.decode_failures = {}
-        if self.val_hazard is not None:
-            self.val_hazard.reset()
+        for metric in self.val_flags.values():
+            metric.reset()
 
     def validation_step(self, batch: Any, batch_idx: int) -> None:
         out = self.model(batch)
@@ -81,8 +84,10 @@ class DeepSightLitModule(L.LightningModule):
         self.log("val/loss", out.loss, batch_size=bs, sync_dist=True)
         for name, value in out.losses.items():
             self.log(f"val/loss_{name}", value, batch_size=bs, sync_dist=True)
-        if self.val_hazard is not None:
-            self.val_hazard.update(out.hazard_logits, batch.hazards)
+        if "hazard" in self.val_flags:
+            self.val_flags["hazard"].update(out.hazard_logits, batch.hazards)
+        if "scene" in self.val_flags:
+            self.val_flags["scene"].update(out.scene_logits, batch.scene)
         if not self.decode_val:
             return
         preds = self.model.predict(batch)
@@ -105,9 +110,10 @@ class DeepSightLitModule(L.LightningModule):
                      batch_size=bs, sync_dist=True)
 
     def on_validation_epoch_end(self) -> None:
-        if self.val_hazard is not None and self.val_hazard.update_count:
-            for name, value in self.val_hazard.compute().items():  # nan where val shows one class only
-                self.log(f"val/hazard_bacc_{name}", value)
+        for head, metric in self.val_flags.items():
+            if metric.update_count:
+                for name, value in metric.compute().items():  # nan where val shows one class only
+                    self.log(f"val/{head}_bacc_{name}", value)
         if not self.val_open_loop.update_count:
             return
         for name, value in self.val_open_loop.compute().items():  # every rank's samples (torchmetrics)

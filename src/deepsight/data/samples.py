@@ -20,6 +20,7 @@ import torch
 from deepsight.conventions import HZ, WAYPOINTS, frame_step, history_frames
 from deepsight.data.clips import Clip, ClipError
 from deepsight.data.scene_facts import hazards as scene_hazards
+from deepsight.data.scene_facts import scene_flags
 from deepsight.geometry import box_corners, to_ego
 from deepsight.metrics.open_loop import OTHER, VEHICLE, WALKER, FutureBoxes
 
@@ -127,13 +128,14 @@ class SampleBuilder:
         speed_dropout: float = 0.0,
         waypoints: int = WAYPOINTS,
         hazards: bool = False,
+        scene: bool = False,
     ):
         if labels not in LABELS:
             raise ValueError(f"data.labels={labels!r}: expected one of {LABELS}")
         if not 0.0 <= speed_dropout <= 1.0:
             raise ValueError(f"data.speed_dropout={speed_dropout}: must be in [0, 1]")
         self.speed_dropout = speed_dropout
-        self.hazards = hazards
+        self.hazards, self.scene = hazards, scene
         self.waypoints = waypoints
         self.labels, self.pad_history, self.with_targets = labels, pad_history, with_targets
         self.with_future_boxes = future_boxes
@@ -194,6 +196,12 @@ class SampleBuilder:
             except (KeyError, IndexError, TypeError) as e:
                 raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: bounding_boxes lack {e} (the hazard head's "
                                 "labels need the ego box first, location, rotation)") from e
+        if self.with_targets and self.scene:  # the scene head's target (deepsight.data.scene_facts)
+            try:
+                sample["scene"] = scene_flags(clip, t)
+            except (KeyError, TypeError) as e:
+                raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: {e} (the scene head's labels need "
+                                "scene_labels.cues and should_brake)") from e
         if self.with_targets and self.with_future_boxes:
             sample["future_boxes"] = self.future_boxes(clip, t, a, (x, y, yaw))
         if self.load_images:

@@ -5,7 +5,9 @@ and probes, never for the model's input).
 `red_light`: the light that governs the ego is red. `hazards` bundles both as the
 target of the hazard head (`model.hazard_head`), an auxiliary perception loss; the
 linear probe (`deepsight.drive.vision_probe`) asks the same questions of the frozen
-tower's tokens.
+tower's tokens. `scene_flags`: the frame's scene cues (the ones its CoT text is written
+from: long-tail events and context) and the expert's braking decision (`should_brake`),
+the target of the scene head (`model.scene_head`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from deepsight.conventions import CUES, SCENE_FLAGS
 from deepsight.geometry import to_ego
 
 LANE_HALF_WIDTH = 1.6  # m either side of the ego's heading line
@@ -53,3 +56,19 @@ def hazards(clip: Annotated, frame: int) -> np.ndarray:
     HAZARD_AHEAD_M, a red light within LIGHT_AHEAD_M."""
     return np.array([agent_ahead(clip, frame, HAZARD_AHEAD_M), red_light(clip, frame, LIGHT_AHEAD_M) is True],
                     dtype=np.float32)
+
+
+def scene_flags(clip: Annotated, frame: int) -> np.ndarray:
+    """The scene head's target [len(SCENE_FLAGS)] in {0, 1}: which of the scene cues the
+    annotation's `scene_labels.cues` names (the expert's view of the scene: a walker
+    crossing, a lead braking, a cut-in, oncoming traffic, a junction, ...) and whether the
+    expert's decision is to slow or stop (`should_brake`, Bench2Drive's key). A policy that
+    copies the ego's speed learns the scene from these, not only from the speed it drives."""
+    a = clip.anno(frame)
+    cues = a["scene_labels"]["cues"]
+    unknown = sorted(set(cues) - set(CUES))
+    if unknown:
+        raise KeyError(f"scene_labels.cues {unknown} (known: {list(CUES)})")
+    flags = np.array([c in cues for c in CUES] + [bool(a["should_brake"])], dtype=np.float32)
+    assert len(flags) == len(SCENE_FLAGS)
+    return flags

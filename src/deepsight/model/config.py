@@ -96,6 +96,13 @@ class ModelConfig:
     # tokens carry both (the linear probe); the loss asks the LLM to carry them to the
     # position where the plan and the speed head decide.
     hazard_head: bool = False
+    # A scene head (not in the paper; the same kind of auxiliary loss, wider): one logit per
+    # scene cue of the annotation (the facts the CoT text is written from: a walker crossing,
+    # a lead braking, a cut-in, a junction, oncoming traffic, ...) and one for the expert's
+    # decision to slow or stop (Bench2Drive's should_brake), BCE (loss.scene), on the same
+    # hidden state: the hazard head's gain came where its flags name the hazard (a vehicle
+    # ahead in the lane), and these name the junction, walker and obstacle cases too.
+    scene_head: bool = False
     # A training option, not part of the network: with a frozen tower, read its outputs
     # from disk (deepsight.data.vision_cache) instead of recomputing them every step
     cache_vision: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off (too large to keep)
@@ -238,8 +245,8 @@ class LossWeights:
     labelled first one and only extend it, so the first generated token makes the
     decision (brake or go on) and, at weight 1, carries a quarter of the loss.
 
-    `speed` and `hazard` weigh the target-speed and hazard heads' losses (`model.speed_head`,
-    `model.hazard_head`; no effect without them). `hazard_pos_weight` weighs each flag's
+    `speed`, `hazard` and `scene` weigh the target-speed, hazard and scene heads' losses
+    (`model.speed_head`, `model.hazard_head`, `model.scene_head`; no effect without them). `hazard_pos_weight` weighs each flag's
     positive samples in its BCE (BCEWithLogits' pos_weight, one per flag of
     `deepsight.data.scene_facts.HAZARDS`; 1 = plain BCE): the flags are rare (on the
     embedded val split about 13 % and 3 % positive), and at weight 1 a weak head learns to
@@ -251,6 +258,7 @@ class LossWeights:
     world: float = 1.0
     speed: float = 1.0
     hazard: float = 1.0
+    scene: float = 1.0
     hazard_pos_weight: list[float] = field(default_factory=lambda: [1.0, 1.0])
     traj_sigma: float = 0.0
     traj_first: float = 1.0

@@ -14,14 +14,15 @@ query positions. From the last hidden states:
 - with model.speed_head (not in the paper): a linear head on h at the prompt's last token
   classifies the label plan's mean speed (two-hot over 1 m/s bins), L_speed = CE;
   with model.hazard_head, two logits there (an agent ahead in the lane, a red light),
-  L_hazard = BCE against the annotations' flags.
+  L_hazard = BCE against the annotations' flags; with model.scene_head, one logit per scene
+  cue and one for the expert's braking decision (SCENE_FLAGS), L_scene = BCE.
 
 The world switch (features, codes, none) acts through one object, `self.world`
 (`deepsight.model.world_objective`): its prompt tokens, embedding writes, loss and
 generated span; this module holds no branch on the mode.
 
 L = lambda_traj L_traj + lambda_cot L_cot + lambda_world L_world (Eq. 5) (+ lambda_speed
-L_speed + lambda_hazard L_hazard), each term also returned alone. `predict` prefills once and decodes greedily with the KV cache, following
+L_speed + lambda_hazard L_hazard + lambda_scene L_scene), each term also returned alone. `predict` prefills once and decodes greedily with the KV cache, following
 the grammar [codes] [CoT or placeholder] actions end (see `_grammar`).
 
 Module paths inside the backbone: `vlm.model.visual` (the vision tower, frozen),
@@ -48,6 +49,7 @@ from transformers import (
     Qwen2_5_VLForConditionalGeneration,
 )
 
+from deepsight.conventions import SCENE_FLAGS
 from deepsight.geometry import plan_speed
 from deepsight.model.action_tokens import ActionTokenizer
 from deepsight.model.config import DeepSightConfig, ModelConfig
@@ -193,6 +195,7 @@ class DeepSightOutput:
     code_logits: torch.Tensor | None  # [B, F*T, codebook] codes mode
     speed_logits: torch.Tensor | None = None  # [B, speed_max + 1] (model.speed_head)
     hazard_logits: torch.Tensor | None = None  # [B, 2] (model.hazard_head)
+    scene_logits: torch.Tensor | None = None  # [B, len(SCENE_FLAGS)] (model.scene_head)
 
 
 @dataclass
@@ -269,6 +272,8 @@ class DeepSightModel(nn.Module):
             self.hazard_head = nn.Linear(hidden, 2).to(vlm.dtype)
             # loss.hazard_pos_weight, made once; not persistent: checkpoints keep the config, not it
             self.register_buffer("hazard_pos_weight", torch.tensor(cfg.loss.hazard_pos_weight), persistent=False)
+        if cfg.model.scene_head:
+            self.scene_head = nn.Linear(hidden, len(SCENE_FLAGS)).to(vlm.dtype)
         if cfg.model.gradient_checkpointing:  # recompute LLM layer activations in backward (3B)
             kwargs = {"use_reentrant": False}
             if hasattr(self.vlm, "activation_checkpointing_enable"):  # transformers >= 5.x's new name
@@ -400,7 +405,7 @@ class DeepSightModel(nn.Module):
                                                               logits, ce, kind)
         if world_loss is not None:
             losses["world"] = world_loss
-        speed_logits = hazard_logits = None
+        speed_logits = hazard_logits = scene_logits = None
         L = batch.input_ids.shape[1]
         last = L - batch.attention_mask.sum(1) + batch.prompt_lengths - 1  # [B] the prompt's last token
         h_last = h[torch.arange(B, device=h.device), last]  # [B, H]: where the heads read
@@ -416,11 +421,17 @@ class DeepSightModel(nn.Module):
             hazard_logits = self.hazard_head(h_last).float()
             losses["hazard"] = F.binary_cross_entropy_with_logits(hazard_logits, batch.hazards.float(),
                                                                   pos_weight=self.hazard_pos_weight.float())
+        if self.cfg.model.scene_head:
+            if batch.scene is None:
+                raise ValueError("model.scene_head needs the batch's scene flags (samples built with scene=True)")
+            scene_logits = self.scene_head(h_last).float()
+            losses["scene"] = F.binary_cross_entropy_with_logits(scene_logits, batch.scene.float())
         lw = self.cfg.loss
-        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard}
+        weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard,
+                  "scene": lw.scene}
         loss = sum(weight[k] * v for k, v in losses.items())
         return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits,
-                               hazard_logits)
+                               hazard_logits, scene_logits)
 
     def _speed(self, h_last: torch.Tensor) -> list[tuple[float, list[float]] | None]:
         """The speed head's expected value (m/s) and its distribution over the whole m/s bins,

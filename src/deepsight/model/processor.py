@@ -75,6 +75,7 @@ class ModelBatch:
     world_target: torch.Tensor | None = None  # [B, F, T, D] float or [B, F, T] long
     waypoints: torch.Tensor | None = None  # [B, A, 2] float, ego frame metres
     hazards: torch.Tensor | None = None  # [B, 2] float in {0, 1} (model.hazard_head)
+    scene: torch.Tensor | None = None  # [B, len(SCENE_FLAGS)] float in {0, 1} (model.scene_head)
     clipped_waypoints: int = 0  # target waypoints outside the action grid (clipped)
     cot_truncated: int = 0  # CoT texts cut at max_cot_tokens
     meta: list[dict[str, Any]] | None = None  # clip, frame (and future_boxes on validation) per sample
@@ -305,12 +306,14 @@ class DeepSightProcessor:
             batch.cot_truncated = sum(q["truncated"] for q in seqs)
             if self.world.has_target:
                 batch.world_target = torch.stack([q["world_target"] for q in seqs])
-            if self.cfg.model.hazard_head:
-                missing = [f"{s.get('clip')}:{s.get('frame')}" for s in samples if "hazards" not in s]
+            for head, key in (("hazard_head", "hazards"), ("scene_head", "scene")):
+                if not getattr(self.cfg.model, head):
+                    continue
+                missing = [f"{s.get('clip')}:{s.get('frame')}" for s in samples if key not in s]
                 if missing:
-                    raise SampleError(f"sample {missing[0]}: key 'hazards' missing (model.hazard_head is on)")
-                batch.hazards = torch.stack([torch.as_tensor(np.asarray(s["hazards"], dtype=np.float32))
-                                             for s in samples])
+                    raise SampleError(f"sample {missing[0]}: key '{key}' missing (model.{head} is on)")
+                setattr(batch, key, torch.stack([torch.as_tensor(np.asarray(s[key], dtype=np.float32))
+                                                 for s in samples]))
         return batch
 
     def token_budget(self, sample: dict[str, Any]) -> dict[str, int]:
