@@ -96,6 +96,7 @@ def test_head_quantile_reads_the_speed_below_which_the_head_puts_that_probabilit
     assert head_quantile([2.0, 2.0], 0.5) == pytest.approx(0.5)  # unnormalised masses are normalised
     quantiles = [head_quantile(torn, q) for q in (0.1, 0.45, 0.7, 0.95)]
     assert quantiles == sorted(quantiles)
+    assert head_quantile([1 / 3] * 3, 1 - 1e-12) == pytest.approx(2.5)  # rounding never runs past the last bin
 
 
 def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):

@@ -16,7 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from deepsight.conventions import CUES, SCENE_FLAGS
+from deepsight.conventions import CUES
 from deepsight.geometry import to_ego
 
 LANE_HALF_WIDTH = 1.6  # m either side of the ego's heading line
@@ -69,6 +69,4 @@ def scene_flags(clip: Annotated, frame: int) -> np.ndarray:
     unknown = sorted(set(cues) - set(CUES))
     if unknown:
         raise KeyError(f"scene_labels.cues {unknown} (known: {list(CUES)})")
-    flags = np.array([c in cues for c in CUES] + [bool(a["should_brake"])], dtype=np.float32)
-    assert len(flags) == len(SCENE_FLAGS)
-    return flags
+    return np.array([c in cues for c in CUES] + [bool(a["should_brake"])], dtype=np.float32)

@@ -28,7 +28,7 @@ generation keeps its fallback (below) whatever the head says.
 that quantile of its distribution instead of its expected value (`head_quantile`): where
 the head is torn between braking and going on, the mean is a speed neither choice would
 drive, and a low quantile brakes when braking is likely, a cautious readout of the same
-trained head (no retraining). Needs a head (`speed` head or min).
+trained head (no retraining). Needs the head (`speed` head or min, or auto on a run with it).
 
 `path` (a diagnostic, not the paper's agent; `+agent.path=route`): "plan" (default) drives
 the plan's own path; "route" drives the route's centre line instead (what constant speed
@@ -105,10 +105,11 @@ def head_quantile(probs: list[float], q: float) -> float:
     mass spread evenly over [k - 0.5, k + 0.5] (the two-hot labels put a speed between
     its two bins), clamped at 0: the speed below which the head puts probability q."""
     p = np.clip(np.asarray(probs, dtype=np.float64), 0.0, None)
-    cdf = np.cumsum(p) / p.sum()
-    k = int(np.searchsorted(cdf, q))  # the first bin whose CDF reaches q
+    p = p / p.sum()
+    cdf = np.cumsum(p)
+    k = min(int(np.searchsorted(cdf, q)), len(p) - 1)  # the first bin whose CDF reaches q (rounding: the last)
     below = cdf[k - 1] if k > 0 else 0.0
-    return max(0.0, k - 0.5 + (q - below) / max(p[k] / p.sum(), 1e-12))
+    return max(0.0, k - 0.5 + (q - below) / max(p[k], 1e-12))
 
 
 def retime(plan: np.ndarray, speed: float, dt: float) -> np.ndarray:
