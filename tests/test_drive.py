@@ -391,7 +391,17 @@ def test_vision_probe_fits_and_scores_held_out_clips(trained, sim_clips, tmp_pat
         assert np.isnan(r[k]) or 0.0 <= r[k] <= 1.0
 
 
-def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, monkeypatch):
+@pytest.fixture(scope="module")
+def headed(tmp_path_factory, sim_clips) -> tuple[Path, dict]:
+    """A tiny run with the speed, hazard and scene heads (its runs folder, its record)."""
+    runs = tmp_path_factory.mktemp("speed_head") / "runs"
+    with one_thread():
+        rec = train_run(runs, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true",
+                        "model.scene_head=true")
+    return runs, rec
+
+
+def test_agent_drives_by_the_speed_head(trained, headed, monkeypatch):
     """agent.speed=auto (the default) on a run with the head, or =head: every replan's plan
     is the generated path re-timed to the head's speed (logged as head_speed), and the run's
     own validation scores the head; auto on a run without the head drives its plan, and the
@@ -399,7 +409,7 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
     refused, naming the key."""
     from deepsight.drive.agent import retime
 
-    runs = tmp_path_factory.mktemp("speed_head") / "runs"
+    runs, rec = headed
     path = np.array([[1.0, 0.0], [2.0, 0.5], [3.0, 1.0], [4.0, 1.5]], np.float32)
     original = DeepSightModel.predict
 
@@ -410,8 +420,6 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
         return preds
 
     with one_thread():
-        rec = train_run(runs, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true",
-                        "model.scene_head=true")
         assert rec["metrics"]["val/loss_speed"] > 0 and rec["metrics"]["val/speed_mae_head"] >= 0
         assert rec["metrics"]["val/loss_hazard"] > 0  # the training samples carry the hazard flags
         assert {"val/hazard_bacc_agent_ahead", "val/hazard_bacc_red_light"} <= set(rec["metrics"])
@@ -488,6 +496,35 @@ def test_agent_drives_by_the_speed_head(trained, sim_clips, tmp_path_factory, mo
         DeepSightAgent(run=str(trained), speed="head")
     with pytest.raises(ValueError, match="agent.speed='fast'"):
         DeepSightAgent(run=str(trained), speed="fast")
+
+
+def test_confusion_table_reads_each_sample_as_recorded_and_changed(headed, sim_clips, tmp_path):
+    """deepsight.drive.confusion: per flag, the heads and the plan on the recorded input, at
+    other ego speeds and with a static history; a run trained with model.ego_motion=false
+    gives the same answers at every speed (it never sees the number), one with it does not."""
+    from deepsight.drive.confusion import COLUMNS, confusion_table
+
+    runs, _ = headed
+    with one_thread():
+        train_run(tmp_path, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true",
+                  "model.ego_motion=false")
+        shown = confusion_table(runs / "no_wm_no_cot", sim_clips, samples=2, progress=False)
+        blind = confusion_table(tmp_path / "no_wm_no_cot", sim_clips, samples=2, progress=False)
+    assert json.loads((tmp_path / "no_wm_no_cot" / "results.json").read_text())["config"]["model"]["ego_motion"] is False
+    for table in (shown, blind):
+        assert list(table.columns) == COLUMNS and set(table.flag) == {"agent_ahead", "clear"}
+        clear = table[table.flag == "clear"].set_index("input")
+        assert list(clear.index) == ["recorded", "speed=0", "speed=8", "static history"]
+        assert (clear.samples == 2).all() and clear["hazard_%"].between(0, 100).all() and (clear.head_v >= 0).all()
+    clear = {name: t[t.flag == "clear"].set_index("input") for name, t in (("shown", shown), ("blind", blind))}
+    assert clear["shown"].head_v["speed=0"] != clear["shown"].head_v["speed=8"]
+    blind = clear["blind"]
+    for col in ("hazard_%", "head_v", "fallbacks"):
+        assert blind[col]["speed=0"] == blind[col]["speed=8"] == blind[col]["recorded"]
+    if blind.fallbacks["recorded"] < 2:  # plans that decoded: the same plan at every speed
+        assert blind.plan_v["speed=0"] == blind.plan_v["speed=8"] == blind.plan_v["recorded"]
+    ahead = shown[shown.flag == "agent_ahead"]  # the two sim clips may hold no such sample: said with n = 0
+    assert (ahead.samples > 0).all() or (len(ahead) == 1 and ahead.samples.iloc[0] == 0)
 
 
 def test_an_unreadable_checkpoint_is_named_when_speed_auto_resolves(tmp_path):

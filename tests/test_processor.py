@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from deepsight.config import ConfigError
 from deepsight.model.processor import (
     IGNORE,
     KIND_CODE,
@@ -97,6 +98,25 @@ def test_ego_text_reaches_the_sequence(tmp_path):
     s.update(speed=5.234, acceleration=[0.0, 1.0], target_point=[20.0, -2.5], command=1)
     text = proc.tok.decode(row(proc([s]), 0))
     assert "speed +05.2 m/s, acceleration +00.0 +01.0, target +20.0 -02.5, command turn left." in text
+
+
+def test_ego_motion_off_hides_speed_and_acceleration_from_text_and_vector(tmp_path):
+    proc = processor(tmp_path, world="none", ego_motion=False)
+    s = make_sample(0, proc.cfg)
+    s.update(speed=5.234, acceleration=[0.0, 1.0], target_point=[20.0, -2.5], command=1)
+    batch = proc([s])
+    text = proc.tok.decode(row(batch, 0))
+    assert " target +20.0 -02.5, command turn left." in text and "speed" not in text and "acceleration" not in text
+    fast = proc([{**s, "speed": 9.0, "acceleration": [3.0, -2.0]}])  # another motion: the same input
+    assert torch.equal(fast.input_ids, batch.input_ids) and torch.equal(fast.ego, batch.ego)
+    assert batch.ego[0, :3].abs().sum() == 0 and batch.ego[0, 3:5].tolist() == pytest.approx([1.0, -0.125])
+    with pytest.raises(ValueError, match="both or neither"):
+        ego_text(None, [0, 0], [0, 0], 1)
+
+
+def test_ego_motion_off_refuses_past_waypoints(tmp_path):
+    with pytest.raises(ConfigError, match="ego_past_waypoints=true shows the ego's motion"):
+        processor(tmp_path, ego_motion=False, ego_past_waypoints=True)
 
 
 def test_token_budget_by_component(tmp_path):

@@ -59,7 +59,7 @@ RATIOS = ("brake", "hard_brake")  # categories whose endpoints are compared with
 MOVING = ("brake", "hard_brake", "turn")  # categories of moving samples (at rest, cv's distance is 0)
 
 
-def _splits(clips: list, results: dict, root: Path) -> list[str]:
+def run_splits(clips: list, results: dict, root: Path) -> list[str]:
     """train | val per clip as the run's training split them (same folder and clips), else other."""
     cfg = (results.get("config") or {}).get("data") or {}
     same = Path(str(cfg.get("clips", ""))).resolve() == root.resolve() and \
@@ -88,7 +88,7 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
     keys = index_samples(clips, 5, history=0)
     speed, wp = motions(motion, keys, progress=progress)
     masks = categories(speed, wp)
-    split = _splits(clips, loaded.results, root)
+    split = run_splits(clips, loaded.results, root)
     light = [LIGHTS[red_light(clips[k.clip], k.frame, by_light)] if by_light is not None else "any" for k in keys]
     group = np.array([f"{clip_source(clips[k.clip])}\t{split[k.clip]}\t{lt}" for k, lt in zip(keys, light,
                                                                                              strict=True)])

@@ -75,6 +75,12 @@ class ModelConfig:
     # and command_far) in the ego text and vector: the near target point shows a turn only
     # once the ego is in it, too late to slow down as the expert does.
     ego_far_route: bool = False
+    # Show the ego's own motion (speed and acceleration) in the ego text and vector. Off, the
+    # model plans from the cameras, history frames, target and command alone, in training and
+    # driving alike: `python -m deepsight.drive.confusion` found the heads of a run with it on
+    # reading the speed number instead of the image (causal confusion, de Haan et al. 2019):
+    # the hazard head's "agent ahead" vanished at 8 m/s on every val sample that has one.
+    ego_motion: bool = True
     prompt: str = "Drive: predict the future world, reason if needed, then plan 4 waypoints."
     # adaptive CoT (Sec. 3.3): off = no CoT span at all. Set from the cot group's
     # `cot.enabled` (train.model_config), never in the model group (its schema leaves it out)
@@ -124,6 +130,9 @@ class ModelConfig:
                                   "(patch 14 x spatial merge 2)")
         if not 0 <= self.history_frames <= 4:
             raise ConfigError(f"model.history_frames={self.history_frames}: expected 0..4")
+        if not self.ego_motion and self.ego_past_waypoints:
+            raise ConfigError("model.ego_past_waypoints=true shows the ego's motion that "
+                              "model.ego_motion=false hides: set one of them the other way")
         if self.speed_max < 1:
             raise ConfigError(f"model.speed_max={self.speed_max}: must be >= 1 m/s")
         if self.max_cot_tokens < 1:

@@ -4,7 +4,7 @@ One sequence per sample, all of it prefilled in one pass (Eq. 1), in Eq. 6's ord
 
     prompt  " cameras:" [<|vision_start|> <|image_pad|>*n <|vision_end|>] x V
             " history:" [the same] x history_frames       (front camera, t-1 .. t-4)
-            ego text (speed, acceleration, target point, command) [<|ego_state|>]
+            ego text ([speed, acceleration,] target point, command) [<|ego_state|>]
     world   features: <|world_start|> <|world_query|> x F*T <|world_end|>
             codes:    <|code_start|> | <|code_k|> x F*T <|code_end|>
     CoT     (cot on)  | <think> summary </think>   or   | <|cot_none|>   (cot None)
@@ -153,8 +153,8 @@ class DeepSightProcessor:
             add([ids.vision_start])
             add([ids.image_pad] * self.tokens_per_image, mm=1)
             add([ids.vision_end])
-        values = (_scalar(s, "speed", name), _get(s, "acceleration", name, (2,)),
-                  _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)))
+        motion = (_scalar(s, "speed", name), _get(s, "acceleration", name, (2,))) if m.ego_motion else (None, None)
+        values = (*motion, _get(s, "target_point", name, (2,)), int(_scalar(s, "command", name)))
         far = (_get(s, "far_point", name, (2,)), int(_scalar(s, "command_far", name))) if m.ego_far_route else None
         try:
             ego = ego_text(*values, m.text_decimals,

@@ -32,16 +32,21 @@ def _num(x: float, decimals: int, width: int = 2) -> str:
     return ("-" if v < 0 else "+") + s
 
 
-def ego_text(speed: float, acceleration: Sequence[float], target_point: Sequence[float], command: int,
-             decimals: int = 1, past_waypoints: np.ndarray | None = None,
+def ego_text(speed: float | None, acceleration: Sequence[float] | None, target_point: Sequence[float],
+             command: int, decimals: int = 1, past_waypoints: np.ndarray | None = None,
              far: tuple[Sequence[float], int] | None = None) -> str:
     """' speed +05.2 m/s, acceleration +00.1 -00.3, target +12.4 -01.0, command follow lane.'
     `far` (the far command point [2] and its command) adds ' far +48.0 -09.5 turn right.'.
+    Speed and acceleration None (model.ego_motion off) leave out their clause.
     Values beyond +-99.9 are clamped (targets lie well inside)."""
-    ax, ay = (_num(v, decimals) for v in acceleration)
+    if (speed is None) != (acceleration is None):
+        raise ValueError("speed and acceleration: give both or neither (model.ego_motion)")
     tx, ty = (_num(v, decimals) for v in target_point)
-    s = f" speed {_num(speed, decimals)} m/s, acceleration {ax} {ay}, target {tx} {ty}, " \
-        f"command {command_text(command)}."
+    motion = ""
+    if speed is not None:
+        ax, ay = (_num(v, decimals) for v in acceleration)
+        motion = f" speed {_num(speed, decimals)} m/s, acceleration {ax} {ay},"
+    s = f"{motion} target {tx} {ty}, command {command_text(command)}."
     if far is not None:
         (fx, fy), fc = far
         s += f" far {_num(fx, decimals)} {_num(fy, decimals)} {command_text(fc)}."
@@ -68,12 +73,15 @@ def _onehot(command: int) -> np.ndarray:
     return onehot
 
 
-def ego_vector(speed: float, acceleration: Sequence[float], target_point: Sequence[float],
+def ego_vector(speed: float | None, acceleration: Sequence[float] | None, target_point: Sequence[float],
                command: int, far: tuple[Sequence[float], int] | None = None) -> np.ndarray:
     """The ego text's numbers for model.ego_embedding: [ego_dim(far is not None)] float32,
     the values over rough scales of their range (speed / 10 m/s, ...) then the command
-    one-hot; with `far`, then the far point / 50 m and its command one-hot."""
-    values = np.array([speed, *acceleration, *target_point], dtype=np.float64) / EGO_SCALES
+    one-hot; with `far`, then the far point / 50 m and its command one-hot. Speed and
+    acceleration None (model.ego_motion off) are 0 in every sample: the vector keeps its
+    layout and carries nothing of the ego's motion."""
+    motion = [0.0, 0.0, 0.0] if speed is None else [speed, *acceleration]
+    values = np.array([*motion, *target_point], dtype=np.float64) / EGO_SCALES
     parts = [values, _onehot(command)]
     if far is not None:
         parts += [np.asarray(far[0], dtype=np.float64) / FAR_SCALE, _onehot(int(far[1]))]
