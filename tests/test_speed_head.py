@@ -99,18 +99,25 @@ def test_head_quantile_reads_the_speed_below_which_the_head_puts_that_probabilit
     assert head_quantile([1 / 3] * 3, 1 - 1e-12) == pytest.approx(2.5)  # rounding never runs past the last bin
 
 
-def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
-    from deepsight.model.processor import SampleError
+def flag_head_run(tmp_path, head: str, flags, loss: LossWeights):
+    """A tiny model with one flag head (deepsight.model.processor.FLAG_HEADS): a batch
+    without the head's key is refused, naming it; then (model, batch, output) on `flags`."""
+    from deepsight.model.processor import FLAG_HEADS, SampleError
 
+    switch, key = FLAG_HEADS[head]
     torch.manual_seed(0)
-    model = tiny_model(tmp_path, world="none", cot=False, hazard_head=True, loss=LossWeights(hazard=2.0))
+    model = tiny_model(tmp_path, world="none", cot=False, loss=loss, **{switch: True})
     proc = model.make_processor()
-    samples = [make_sample(i, model.cfg) for i in range(3)]
-    with pytest.raises(SampleError, match="key 'hazards' missing"):
+    samples = [make_sample(i, model.cfg) for i in range(len(flags))]
+    with pytest.raises(SampleError, match=f"key '{key}' missing"):
         proc(samples)
+    batch = proc([{**s, key: f} for s, f in zip(samples, flags, strict=True)])
+    return model, batch, model(batch)
+
+
+def test_hazard_head_adds_its_loss_and_needs_its_labels(tmp_path):
     flags = [np.array([1, 0], np.float32), np.array([0, 1], np.float32), np.array([0, 0], np.float32)]
-    b = proc([{**s, "hazards": f} for s, f in zip(samples, flags, strict=True)])
-    out = model(b)
+    model, b, out = flag_head_run(tmp_path, "hazard", flags, LossWeights(hazard=2.0))
     assert set(out.losses) == {"traj", "hazard"}
     assert torch.allclose(out.loss, out.losses["traj"] + 2.0 * out.losses["hazard"])
     # the loss is BCE of the head's logits against the flags
@@ -206,7 +213,6 @@ def test_scene_head_learns_the_annotations_cues_and_the_experts_braking_decision
     from deepsight.data.clips import ClipError, find_clips
     from deepsight.data.samples import SampleBuilder, SampleKey
     from deepsight.data.scene_facts import scene_flags
-    from deepsight.model.processor import SampleError
 
     clips = find_clips(sim_clips).clips
     b = SampleBuilder(clips, ["rgb_front"], load_images=False, scene=True, pad_history=True)
@@ -241,16 +247,9 @@ def test_scene_head_learns_the_annotations_cues_and_the_experts_braking_decision
         SampleBuilder(find_clips(bad).clips, ["rgb_front"], load_images=False, scene=True, pad_history=True)(
             SampleKey(0, 10))
 
-    torch.manual_seed(0)
-    model = tiny_model(tmp_path, world="none", cot=False, scene_head=True, loss=LossWeights(scene=0.5))
-    proc = model.make_processor()
-    samples = [make_sample(i, model.cfg) for i in range(3)]
-    with pytest.raises(SampleError, match="key 'scene' missing"):
-        proc(samples)
     y = np.zeros((3, len(SCENE_FLAGS)), np.float32)
     y[0, -1] = y[1, 0] = 1.0
-    batch = proc([{**s, "scene": f} for s, f in zip(samples, y, strict=True)])
-    out = model(batch)
+    _, _, out = flag_head_run(tmp_path, "scene", y, LossWeights(scene=0.5))
     assert set(out.losses) == {"traj", "scene"} and out.scene_logits.shape == (3, len(SCENE_FLAGS))
     want = torch.nn.functional.binary_cross_entropy_with_logits(out.scene_logits, torch.from_numpy(y))
     assert float(out.losses["scene"]) == pytest.approx(float(want))

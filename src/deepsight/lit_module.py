@@ -16,6 +16,7 @@ from deepsight.data.scene_facts import HAZARDS
 from deepsight.geometry import plan_speed
 from deepsight.metrics.open_loop import collision_flags, l2_errors
 from deepsight.metrics.validation import HazardValidation, OpenLoopValidation
+from deepsight.model.processor import FLAG_HEADS
 
 
 @dataclass
@@ -58,8 +59,9 @@ class DeepSightLitModule(L.LightningModule):
         self.start_step = 0  # > 0 when the run resumed from a checkpoint
         # the flag heads' balanced accuracy per flag: head name -> its metric (logged as
         # val/<head>_bacc_<flag>)
-        heads = {"hazard": (model.cfg.model.hazard_head, HAZARDS), "scene": (model.cfg.model.scene_head, SCENE_FLAGS)}
-        self.val_flags = torch.nn.ModuleDict({name: HazardValidation(flags) for name, (on, flags) in heads.items() if on})
+        flags = {"hazard": HAZARDS, "scene": SCENE_FLAGS}
+        self.val_flags = torch.nn.ModuleDict({name: HazardValidation(flags[name]) for name, (switch, _) in
+                                              FLAG_HEADS.items() if getattr(model.cfg.model, switch)})
 
     def on_train_start(self) -> None:
         self.start_step = self.trainer.global_step
@@ -84,10 +86,8 @@ class DeepSightLitModule(L.LightningModule):
         self.log("val/loss", out.loss, batch_size=bs, sync_dist=True)
         for name, value in out.losses.items():
             self.log(f"val/loss_{name}", value, batch_size=bs, sync_dist=True)
-        if "hazard" in self.val_flags:
-            self.val_flags["hazard"].update(out.hazard_logits, batch.hazards)
-        if "scene" in self.val_flags:
-            self.val_flags["scene"].update(out.scene_logits, batch.scene)
+        for head, metric in self.val_flags.items():
+            metric.update(getattr(out, f"{head}_logits"), getattr(batch, FLAG_HEADS[head][1]))
         if not self.decode_val:
             return
         preds = self.model.predict(batch)

@@ -96,6 +96,11 @@ class ModelBatch:
         return self._map(lambda t: t.pin_memory())
 
 
+# The flag heads (BCE on annotated flags): name -> (the ModelConfig switch, the sample key
+# and ModelBatch field of its targets); DeepSightOutput holds its logits as `<name>_logits`.
+FLAG_HEADS = {"hazard": ("hazard_head", "hazards"), "scene": ("scene_head", "scene")}
+
+
 def patchify(image: torch.Tensor) -> torch.Tensor:
     """A normalised image [3, H, W] -> Qwen2.5-VL patches [H/14 * W/14, 3*2*14*14].
 
@@ -306,7 +311,7 @@ class DeepSightProcessor:
             batch.cot_truncated = sum(q["truncated"] for q in seqs)
             if self.world.has_target:
                 batch.world_target = torch.stack([q["world_target"] for q in seqs])
-            for head, key in (("hazard_head", "hazards"), ("scene_head", "scene")):
+            for head, key in FLAG_HEADS.values():
                 if not getattr(self.cfg.model, head):
                     continue
                 missing = [f"{s.get('clip')}:{s.get('frame')}" for s in samples if key not in s]
