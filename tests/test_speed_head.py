@@ -254,3 +254,31 @@ def test_scene_head_learns_the_annotations_cues_and_the_experts_braking_decision
     want = torch.nn.functional.binary_cross_entropy_with_logits(out.scene_logits, torch.from_numpy(y))
     assert float(out.losses["scene"]) == pytest.approx(float(want))
     assert torch.allclose(out.loss, out.losses["traj"] + 0.5 * out.losses["scene"])
+
+
+def test_heads_read_front_see_the_first_image_and_never_the_ego_text(tmp_path):
+    """model.heads_read_front: the flag heads read the first image's tokens, which causal
+    attention keeps blind to the ego text (the same logits at another speed, other logits for
+    another front image), the speed head reads them beside the last state, and predict's
+    readouts are the training pass's."""
+    flags = [np.array([1, 0], np.float32), np.array([0, 1], np.float32)]
+    model, b, out = flag_head_run(tmp_path, "hazard", flags, LossWeights())
+    shown = tiny_model(tmp_path, world="none", cot=False, hazard_head=True, speed_head=True, heads_read_front=True)
+    T, H = shown.front_tokens, shown.vlm.config.text_config.hidden_size
+    assert T == 4 and shown.hazard_head.in_features == T * H and shown.speed_head.in_features == H + T * H
+    proc = shown.make_processor()
+    samples = [{**make_sample(i, shown.cfg), "hazards": f} for i, f in enumerate(flags)]
+    base = shown(proc(samples))
+    faster = shown(proc([{**s, "speed": s["speed"] + 5.0} for s in samples]))
+    assert torch.equal(base.hazard_logits, faster.hazard_logits)  # blind to the ego text
+    assert not torch.allclose(base.speed_logits, faster.speed_logits)  # the speed head reads it too
+    other = [{**s, "images": np.ascontiguousarray(s["images"][::-1])} for s in samples]  # another first image
+    assert not torch.allclose(base.hazard_logits, shown(proc(other)).hazard_logits)
+    # heads on the last state (the default) do see the ego text
+    plain = model(proc([{**s, "speed": s["speed"] + 5.0} for s in samples]))
+    assert not torch.allclose(out.hazard_logits, plain.hazard_logits)
+    # predict reads the same inputs as training
+    preds = shown.eval().predict(proc(samples, targets=False))
+    assert np.array([p.hazards for p in preds]) == pytest.approx(base.hazard_logits.sigmoid().detach().numpy(), abs=1e-4)
+    v = base.speed_logits.softmax(-1) @ torch.arange(base.speed_logits.shape[1], dtype=torch.float32)
+    assert [p.speed for p in preds] == pytest.approx(v.detach().tolist(), abs=1e-3)

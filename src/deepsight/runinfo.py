@@ -82,6 +82,7 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "loss.hazard_pos_weight": ([1.0, 1.0], "traj_sigma"),  # 2026-12-22: plain BCE before
     "model.scene_head": (False, "backbone"),  # 2026-12-24: the scene head (none before)
     "loss.scene": (1.0, "traj_sigma"),
+    "model.heads_read_front": (False, "backbone"),  # 2026-12-24: the heads read the prompt's last state only before
     "model.ego_motion": (True, "backbone"),  # 2026-12-24: the ego's speed and acceleration always shown before
     # 2026-12-18: downloaded Bench2Drive sets read in their own format; every clip of the folder, no skipping
     "data.format": ("embedded", "stride"),

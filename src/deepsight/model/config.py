@@ -109,6 +109,15 @@ class ModelConfig:
     # hidden state: the hazard head's gain came where its flags name the hazard (a vehicle
     # ahead in the lane), and these name the junction, walker and obstacle cases too.
     scene_head: bool = False
+    # Where the heads read. Off: the prompt's last hidden state, which sees the ego text too,
+    # and `python -m deepsight.drive.confusion` found such heads reading the speed number
+    # instead of the image (no car ahead at 8 m/s, one at rest). On: the hazard and scene
+    # heads read the first camera's tokens (data.cameras' first: rgb_front by default; their
+    # last hidden states, flattened), which causal attention keeps blind to the ego text,
+    # and the speed head reads them beside the last hidden state: the image reaches the
+    # decisions through one linear layer, as it reaches the linear probe that finds the
+    # car ahead in it, not only through attention the LLM must first learn.
+    heads_read_front: bool = False
     # A training option, not part of the network: with a frozen tower, read its outputs
     # from disk (deepsight.data.vision_cache) instead of recomputing them every step
     cache_vision: bool = True  # conf/model/qwen2_5_vl_3b.yaml turns it off (too large to keep)

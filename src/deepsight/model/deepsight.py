@@ -266,14 +266,17 @@ class DeepSightModel(nn.Module):
         if cfg.model.freeze_vision:
             self.vlm.model.visual.requires_grad_(False)
             self.vlm.model.visual.eval()
+        # model.heads_read_front: the first image's tokens, flattened, feed the heads
+        self.front_tokens = (cfg.model.image_height // 28) * (cfg.model.image_width // 28)  # patch 14 x merge 2
+        front = self.front_tokens * hidden if cfg.model.heads_read_front else 0
         if cfg.model.speed_head:
-            self.speed_head = nn.Linear(hidden, cfg.model.speed_max + 1).to(vlm.dtype)
+            self.speed_head = nn.Linear(hidden + front, cfg.model.speed_max + 1).to(vlm.dtype)
         if cfg.model.hazard_head:
-            self.hazard_head = nn.Linear(hidden, 2).to(vlm.dtype)
+            self.hazard_head = nn.Linear(front or hidden, 2).to(vlm.dtype)
             # loss.hazard_pos_weight, made once; not persistent: checkpoints keep the config, not it
             self.register_buffer("hazard_pos_weight", torch.tensor(cfg.loss.hazard_pos_weight), persistent=False)
         if cfg.model.scene_head:
-            self.scene_head = nn.Linear(hidden, len(SCENE_FLAGS)).to(vlm.dtype)
+            self.scene_head = nn.Linear(front or hidden, len(SCENE_FLAGS)).to(vlm.dtype)
         if cfg.model.gradient_checkpointing:  # recompute LLM layer activations in backward (3B)
             kwargs = {"use_reentrant": False}
             if hasattr(self.vlm, "activation_checkpointing_enable"):  # transformers >= 5.x's new name
@@ -409,22 +412,23 @@ class DeepSightModel(nn.Module):
         L = batch.input_ids.shape[1]
         last = L - batch.attention_mask.sum(1) + batch.prompt_lengths - 1  # [B] the prompt's last token
         h_last = h[torch.arange(B, device=h.device), last]  # [B, H]: where the heads read
+        speed_in, flags_in = self._head_inputs(h, batch.input_ids, h_last)
         if self.cfg.model.speed_head:
             if batch.waypoints is None:
                 raise ValueError("model.speed_head needs the batch's label waypoints (processor(samples, targets=True))")
-            speed_logits = self.speed_head(h_last).float()  # [B, S]
+            speed_logits = self.speed_head(speed_in).float()  # [B, S]
             q = two_hot(plan_speed(batch.waypoints.float(), self.cfg.actions.dt), self.cfg.model.speed_max)
             losses["speed"] = -(q * speed_logits.log_softmax(-1)).sum(-1).mean()
         if self.cfg.model.hazard_head:
             if batch.hazards is None:
                 raise ValueError("model.hazard_head needs the batch's hazard flags (samples built with hazards=True)")
-            hazard_logits = self.hazard_head(h_last).float()
+            hazard_logits = self.hazard_head(flags_in).float()
             losses["hazard"] = F.binary_cross_entropy_with_logits(hazard_logits, batch.hazards.float(),
                                                                   pos_weight=self.hazard_pos_weight.float())
         if self.cfg.model.scene_head:
             if batch.scene is None:
                 raise ValueError("model.scene_head needs the batch's scene flags (samples built with scene=True)")
-            scene_logits = self.scene_head(h_last).float()
+            scene_logits = self.scene_head(flags_in).float()
             losses["scene"] = F.binary_cross_entropy_with_logits(scene_logits, batch.scene.float())
         lw = self.cfg.loss
         weight = {"traj": lw.traj, "cot": lw.cot, "world": lw.world, "speed": lw.speed, "hazard": lw.hazard,
@@ -433,22 +437,35 @@ class DeepSightModel(nn.Module):
         return DeepSightOutput(loss, losses, traj_logits, cot_logits, world_pred, code_logits, speed_logits,
                                hazard_logits, scene_logits)
 
-    def _speed(self, h_last: torch.Tensor) -> list[tuple[float, list[float]] | None]:
+    def _head_inputs(self, h: torch.Tensor, input_ids: torch.Tensor,
+                     h_last: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """What the speed head and the flag heads read: h_last [B, H] for both, or with
+        model.heads_read_front [B, H + T*H] and [B, T*H], the first image's T tokens' last
+        hidden states flattened in their raster order (h [B, L, H] over ids [B, L])."""
+        if not self.cfg.model.heads_read_front:
+            return h_last, h_last
+        B, T = h.shape[0], self.front_tokens
+        image = input_ids == self.ids.image_pad  # [B, L]
+        first = image & (image.cumsum(1) <= T)  # every row holds T of them: the processor's layout
+        front = h[first].view(B, T * h.shape[-1])
+        return torch.cat([h_last, front], -1), front
+
+    def _speed(self, x: torch.Tensor) -> list[tuple[float, list[float]] | None]:
         """The speed head's expected value (m/s) and its distribution over the whole m/s bins,
-        from the prompt's last hidden states [B, H]."""
+        from its inputs [B, *] (`_head_inputs`)."""
         if not self.cfg.model.speed_head:
-            return [None] * h_last.shape[0]
-        p = self.speed_head(h_last).float().softmax(-1)  # [B, S]
+            return [None] * x.shape[0]
+        p = self.speed_head(x).float().softmax(-1)  # [B, S]
         v = p @ torch.arange(p.shape[1], dtype=p.dtype, device=p.device)
         return [(float(x), row) for x, row in zip(v, p.tolist(), strict=True)]
 
-    def _hazards(self, h_last: torch.Tensor) -> list[list[float] | None]:
-        """The hazard head's probabilities [B][H] from the prompt's last hidden states [B, H],
+    def _hazards(self, x: torch.Tensor) -> list[list[float] | None]:
+        """The hazard head's probabilities [B][2] from its inputs [B, *] (`_head_inputs`),
         corrected for `loss.hazard_pos_weight`: BCE with positives weighed w is minimised by
         the logit of the odds times w, so log w comes off each logit before the sigmoid."""
         if not self.cfg.model.hazard_head:
-            return [None] * h_last.shape[0]
-        logits = self.hazard_head(h_last).float() - self.hazard_pos_weight.float().log()
+            return [None] * x.shape[0]
+        logits = self.hazard_head(x).float() - self.hazard_pos_weight.float().log()
         return logits.sigmoid().tolist()
 
     def _soft_action_targets(self, index: torch.Tensor) -> torch.Tensor:
@@ -578,8 +595,9 @@ class DeepSightModel(nn.Module):
         t1 = time.perf_counter()
         steps = 0
         world = self.world.read(self, d.hidden, d.prompt_ids)  # [B, F, T, D] (features) or None
-        speeds = self._speed(d.hidden[:, -1])  # left-padded prompts: the last column is each one's end
-        hazards = self._hazards(d.hidden[:, -1])
+        # left-padded prompts: the last column is each one's end
+        speed_in, flags_in = self._head_inputs(d.hidden, d.prompt_ids, d.hidden[:, -1])
+        speeds, hazards = self._speed(speed_in), self._hazards(flags_in)
         grammars = [self._grammar(constrained, force_cot) for _ in range(B)]
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
