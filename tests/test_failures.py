@@ -60,11 +60,13 @@ def eval_dir(tmp_path: Path) -> Path:
     blocked = "Failed - Agent got blocked"
     _route(out, RouteSpec(1, "HardBreakRoute", 1), make_record(1, "HardBreakRoute"), _trace(5), [_plan(0, 0, 3)])
     # hit at t = 3 s, then at rest: three plans go, one holds; the two replans of the 2 s
-    # before it drive 6.0 and 0.1 m/s and plan 6.0 and 2.5 m/s, the first with a head's 4.0
+    # before it drive 6.0 and 0.1 m/s and plan 6.0 and 2.5 m/s, the first with a head's 4.0;
+    # the hazard head's agent-ahead probability peaks at 0.7 there (the red light's 0.9 is not it)
     _route(out, RouteSpec(2, "ParkedObstacle", 2),
            make_record(2, "ParkedObstacle", 40.0, blocked, {"collisions_vehicle": ["hit"]}),
            _trace(40, hit_at=30),
-           [_plan(0.5, 9.0, 20), {**_plan(2.0, 6.0, 12), "head_speed": 4.0}, _plan(3.0, 0.1, 5), _plan(3.5, 0.0, 5), _plan(4.0, 0.0, 0.2), _plan(4.5, 0.0, 8)])
+           [_plan(0.5, 9.0, 20), {**_plan(2.0, 6.0, 12), "head_speed": 4.0, "hazards": [0.7, 0.0]},
+            {**_plan(3.0, 0.1, 5), "hazards": [0.2, 0.9]}, _plan(3.5, 0.0, 5), _plan(4.0, 0.0, 0.2), _plan(4.5, 0.0, 8)])
     # no collision; it moved, stopped (hold), moved again, and ends creeping at rest
     _route(out, RouteSpec(3, "SignalizedJunctionLeftTurn", 3),
            make_record(3, "SignalizedJunctionLeftTurn", 30.0, blocked), _trace(50),
@@ -94,7 +96,8 @@ def test_outcomes_per_route(eval_dir: Path) -> None:
     assert r2["first_collision"] == "vehicle" and r2["collision_t"] == pytest.approx(3.0)
     assert r2["rest_replans"] == 4 and r2["rest_go_%"] == pytest.approx(75.0)
     assert (r2["v_before"], r2["plan_v_before"], r2["head_v_before"]) == pytest.approx((3.05, 4.25, 4.0))
-    assert t.loc["RouteScenario_3_rep0", ["v_before", "plan_v_before", "head_v_before"]].isna().all()
+    assert r2["hazard_before"] == pytest.approx(0.7)
+    assert t.loc["RouteScenario_3_rep0", ["v_before", "plan_v_before", "head_v_before", "hazard_before"]].isna().all()
     assert t.loc["RouteScenario_4_rep0", "unread"] == "trace.jsonl,predictions.jsonl"
     assert pd.isna(t.loc["RouteScenario_3_rep0", "first_collision"])
 
@@ -105,6 +108,7 @@ def test_summary_counts_every_route(eval_dir: Path, capsys) -> None:
     assert (s["success"], s["blocked_collision"], s["blocked_creep"], s["blocked_unread"], s["deviated"]) == (1, 1, 1, 1, 1)
     assert s["rest_go_%"] == pytest.approx(75.0) and s["unread"] == 1
     assert s["v_before"] == pytest.approx(3.05) and s["plan_v_before"] == pytest.approx(4.25)  # the one collided route
+    assert s["hazard_before"] == pytest.approx(0.7) and s["warned"] == 1
     csv = eval_dir.parent / "routes.csv"
     assert main([str(eval_dir), "--csv", str(csv), "--by-scenario"]) == 0
     assert "blocked_collision" in capsys.readouterr().out

@@ -18,8 +18,10 @@ Each route gets one outcome, the first that applies:
 `v_before`, `plan_v_before`, `head_v_before`: over the replans of the `BEFORE_S` before
 the first collision, the mean of the ego's speed, of the plan's speed (what the follower
 drives at, `deepsight.geometry.plan_speed`) and of the target-speed head's (`head_speed`,
-model.speed_head): did the policy slow down for what it hit? The summary gives their means
-over the routes with a collision.
+model.speed_head): did the policy slow down for what it hit? `hazard_before`: the largest
+"agent ahead" probability of the hazard head (model.hazard_head) over the same replans:
+did it see what it hit? The summary gives their means over the routes with a collision,
+and `warned`, how many of them had `hazard_before` >= 0.5.
 
 `rest_go_%` is the share of the replans at rest after the first collision whose plan
 goes (ends more than `GO_M` ahead): a plan that drives on into what it hit.
@@ -61,11 +63,12 @@ GO_M, HOLD_M = 2.0, 0.5  # the 2 s waypoint's distance ahead that pulls away / h
 BEFORE_S = 2.0  # the window before a first collision whose speeds the table reports
 APPROACH_M, CUT_M = 40.0, 1.0  # the route before a turn's junction that turn_cut_m reads; "cut" above this
 SPEEDS_BEFORE = ("v_before", "plan_v_before", "head_v_before")
+WARN_P = 0.5  # hazard_before at or above this counts the route as `warned`
 OUTCOMES = ("success", "completed", "blocked_collision", "blocked_go", "blocked_creep", "blocked_hold",
             "blocked_unread", "deviated", "other")
 PLAN_KEYS = ("t", "speed", "waypoints")  # what each predictions.jsonl row must hold here
 COLUMNS = ["eval", "route_id", "scenario", "outcome", "status", "first_collision", "collision_t",
-           *SPEEDS_BEFORE, "rest_replans", "rest_go_%", "turn_cut_m", "unread"]
+           *SPEEDS_BEFORE, "hazard_before", "rest_replans", "rest_go_%", "turn_cut_m", "unread"]
 
 
 def plan_kind(waypoints: Sequence[Sequence[float]]) -> str:
@@ -92,13 +95,16 @@ def _final_rest(preds: list[dict]) -> list[dict]:
 
 
 def speeds_before(preds: list[dict], t_col: float | None, dt: float = 0.5) -> dict[str, float | None]:
-    """SPEEDS_BEFORE over the replans in [t_col - BEFORE_S, t_col] (None without any, or
-    without the head's speed for head_v_before)."""
+    """SPEEDS_BEFORE (means) and hazard_before (the largest "agent ahead" probability) over
+    the replans in [t_col - BEFORE_S, t_col]; None without any, or without the head's
+    output for head_v_before and hazard_before."""
     before = [p for p in preds if t_col is not None and t_col - BEFORE_S <= float(p["t"]) <= t_col]
     heads = [float(p["head_speed"]) for p in before if p.get("head_speed") is not None]
+    seen = [float(p["hazards"][0]) for p in before if p.get("hazards")]  # HAZARDS' order: agent_ahead first
     values = ([float(p["speed"]) for p in before],
               [float(plan_speed(np.asarray(p["waypoints"], float).reshape(-1, 2), dt)) for p in before], heads)
-    return {k: round(float(np.mean(v)), 2) if v else None for k, v in zip(SPEEDS_BEFORE, values, strict=True)}
+    return {**{k: round(float(np.mean(v)), 2) if v else None for k, v in zip(SPEEDS_BEFORE, values, strict=True)},
+            "hazard_before": round(max(seen), 3) if seen else None}
 
 
 def turn_cut(world: World, route: RouteSpec, xy: np.ndarray | None) -> float | None:
@@ -193,8 +199,10 @@ def summarise(table: pd.DataFrame) -> pd.DataFrame:
     rest, go = after.groupby("eval")["rest_replans"].sum(), after.assign(
         n_go=after["rest_replans"] * after["rest_go_%"].fillna(0) / 100).groupby("eval")["n_go"].sum()
     counts["rest_go_%"] = (100 * go / rest.where(rest > 0)).round(1).reindex(counts.index)
-    for k in SPEEDS_BEFORE:  # over the routes with a collision (and replans before it)
+    for k in (*SPEEDS_BEFORE, "hazard_before"):  # over the routes with a collision (and replans before it)
         counts[k] = pd.to_numeric(table[k]).groupby(table["eval"]).mean().round(2).reindex(counts.index)
+    counts["warned"] = (pd.to_numeric(table["hazard_before"]) >= WARN_P).groupby(table["eval"]).sum().reindex(
+        counts.index)
     cut = pd.to_numeric(table["turn_cut_m"])
     counts["turn_cut_m"] = cut.groupby(table["eval"]).mean().round(2).reindex(counts.index)
     counts[f"cut>{CUT_M:g}m"] = (cut > CUT_M).groupby(table["eval"]).sum().reindex(counts.index)
@@ -220,6 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     show(summarise(table), None, f"outcomes as in `python -m deepsight.drive.failures --help`; "
                                   f"rest_go_%: replans at rest after a collision whose plan ends > {GO_M} m ahead; "
                                   f"*v_before: mean speeds (m/s) over the {BEFORE_S:g} s before a first collision; "
+                                  f"hazard_before: the hazard head's largest p(agent ahead) there (warned: >= {WARN_P:g}); "
                                   f"turn_cut_m: mean over the turning routes of the largest offset toward the turn "
                                   f"in the {APPROACH_M:g} m before the junction")
     if a.csv:
