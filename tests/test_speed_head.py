@@ -277,6 +277,8 @@ def test_heads_read_front_see_the_first_image_and_never_the_ego_text(tmp_path):
     # heads on the last state (the default) do see the ego text
     plain = model(proc([{**s, "speed": s["speed"] + 5.0} for s in samples]))
     assert not torch.allclose(out.hazard_logits, plain.hazard_logits)
+    with pytest.raises(ConfigError, match="heads_read_front=true changes what the heads read, and no head is on"):
+        tiny_model(tmp_path, world="none", cot=False, heads_read_front=True)
     # predict reads the same inputs as training
     preds = shown.eval().predict(proc(samples, targets=False))
     assert np.array([p.hazards for p in preds]) == pytest.approx(base.hazard_logits.sigmoid().detach().numpy(), abs=1e-4)

@@ -35,11 +35,10 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from deepsight.data.clips import find_clips
 from deepsight.data.label_stats import show
 from deepsight.data.samples import SampleBuilder, index_samples
-from deepsight.data.scene_facts import HAZARDS, hazards
-from deepsight.drive.manoeuvres import run_splits
+from deepsight.data.scene_facts import HAZARDS
+from deepsight.drive.manoeuvres import run_samples
 from deepsight.geometry import plan_speed
 from deepsight.model.run import load_run
 
@@ -62,18 +61,12 @@ def confusion_table(run: str | Path, clips_root: str | Path | None = None, sampl
                     speeds: Sequence[float] = (0.0, 8.0), progress: bool = True) -> pd.DataFrame:
     """One row per (flag, input) with the module docstring's columns (unrounded)."""
     loaded = load_run(run)
-    inp, cfg = loaded.inputs, loaded.model.cfg
-    data_cfg = (loaded.results.get("config") or {}).get("data") or {}
-    root = Path(clips_root or data_cfg.get("clips") or "data/clips/embedded")
-    clips = find_clips(root, fmt=str(data_cfg.get("format") or "embedded")).clips
-    if not clips:
-        raise ValueError(f"{root}: no readable clip")
-    builder = SampleBuilder(clips, list(inp["cameras"]), str(inp["history_camera"]),
-                            labels=str(data_cfg.get("labels", "expert_plan")),
-                            theta_offset=float(inp.get("theta_offset", 0.0)), pad_history=True)
-    split = run_splits(clips, loaded.results, root)
+    cfg = loaded.model.cfg
+    clips, builder, split, labels = run_samples(loaded, clips_root)
     keys = [k for k in index_samples(clips, 5, history=0) if split[k.clip] in ("val", "other")]
-    flags = np.array([hazards(clips[k.clip], k.frame)[FLAG] > 0.5 for k in keys], bool)
+    # the flags through the training code: an annotation without boxes is a ClipError naming its file
+    flagger = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True, hazards=True)
+    flags = np.array([flagger(k)["hazards"][FLAG] > 0.5 for k in keys], bool)
     groups = {"agent_ahead": np.flatnonzero(flags), "clear": np.flatnonzero(~flags)}
     picked = {g: idx[np.linspace(0, len(idx) - 1, min(samples, len(idx))).astype(int)] if len(idx) else idx
               for g, idx in groups.items()}

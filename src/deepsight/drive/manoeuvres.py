@@ -70,11 +70,10 @@ def run_splits(clips: list, results: dict, root: Path) -> list[str]:
     return ["val" if i in val else "train" for i in range(len(clips))]
 
 
-def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_group: int = 40,
-                    progress: bool = True, by_light: float | None = None) -> pd.DataFrame:
-    """One row per (source, split, light, category) with the module docstring's columns
-    (light "any" unless `by_light` gives the distance in metres)."""
-    loaded = load_run(run)
+def run_samples(loaded: Any, clips_root: str | Path | None = None) -> tuple[list, SampleBuilder, list[str], str]:
+    """A loaded run's clips (CLIPS, else its data.clips, read in its format), the builder of
+    its input samples (its cameras, history camera, yaw offset, labels), each clip's split
+    (`run_splits`) and the label kind: what the open-loop checks read a run's samples with."""
     inp = loaded.inputs
     data_cfg = (loaded.results.get("config") or {}).get("data") or {}
     root = Path(clips_root or data_cfg.get("clips") or "data/clips/embedded")
@@ -82,13 +81,21 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
     if not clips:
         raise ValueError(f"{root}: no readable clip")
     labels = str(data_cfg.get("labels", "expert_plan"))
-    motion = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
     builder = SampleBuilder(clips, list(inp["cameras"]), str(inp["history_camera"]), labels=labels,
                             theta_offset=float(inp.get("theta_offset", 0.0)), pad_history=True)
+    return clips, builder, run_splits(clips, loaded.results, root), labels
+
+
+def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_group: int = 40,
+                    progress: bool = True, by_light: float | None = None) -> pd.DataFrame:
+    """One row per (source, split, light, category) with the module docstring's columns
+    (light "any" unless `by_light` gives the distance in metres)."""
+    loaded = load_run(run)
+    clips, builder, split, labels = run_samples(loaded, clips_root)
+    motion = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
     keys = index_samples(clips, 5, history=0)
     speed, wp = motions(motion, keys, progress=progress)
     masks = categories(speed, wp)
-    split = run_splits(clips, loaded.results, root)
     light = [LIGHTS[red_light(clips[k.clip], k.frame, by_light)] if by_light is not None else "any" for k in keys]
     group = np.array([f"{clip_source(clips[k.clip])}\t{split[k.clip]}\t{lt}" for k, lt in zip(keys, light,
                                                                                              strict=True)])

@@ -139,6 +139,9 @@ class ModelConfig:
                                   "(patch 14 x spatial merge 2)")
         if not 0 <= self.history_frames <= 4:
             raise ConfigError(f"model.history_frames={self.history_frames}: expected 0..4")
+        if self.heads_read_front and not (self.speed_head or self.hazard_head or self.scene_head):
+            raise ConfigError("model.heads_read_front=true changes what the heads read, and no head is on: "
+                              "set model.speed_head, model.hazard_head or model.scene_head")
         if not self.ego_motion and self.ego_past_waypoints:
             raise ConfigError("model.ego_past_waypoints=true shows the ego's motion that "
                               "model.ego_motion=false hides: set one of them the other way")
