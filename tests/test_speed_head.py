@@ -284,3 +284,42 @@ def test_heads_read_front_see_the_first_image_and_never_the_ego_text(tmp_path):
     assert np.array([p.hazards for p in preds]) == pytest.approx(base.hazard_logits.sigmoid().detach().numpy(), abs=1e-4)
     v = base.speed_logits.softmax(-1) @ torch.arange(base.speed_logits.shape[1], dtype=torch.float32)
     assert [p.speed for p in preds] == pytest.approx(v.detach().tolist(), abs=1e-3)
+
+
+def test_residual_speed_head_learns_the_change_and_reads_out_absolute_speeds(tmp_path):
+    """model.speed_residual: the label is the plan's mean speed minus the ego's, over change
+    bins -speed_max .. speed_max; predict adds the expected change to the ego's speed and
+    maps the distribution onto the speed bins 0 .. speed_max."""
+    torch.manual_seed(0)
+    model = tiny_model(tmp_path, world="none", cot=False, speed_head=True, speed_max=12, speed_residual=True)
+    assert model.speed_head.out_features == 25
+    proc = model.make_processor()
+    samples = [{**make_sample(i, model.cfg), "speed": v} for i, v in enumerate([0.0, 4.5, 11.0])]
+    b = proc(samples)
+    label = plan_speed(b.waypoints.float(), 0.5)
+    out = model(b)
+    q = two_hot(label - b.speed + 12, 24)  # the change, in bins shifted by speed_max
+    want = -(q * out.speed_logits.log_softmax(-1)).sum(-1).mean()
+    assert float(out.losses["speed"]) == pytest.approx(float(want), rel=1e-5)
+    model.eval()
+    preds = model.predict(proc(samples, targets=False))
+    with torch.no_grad():
+        p = model(b).speed_logits.softmax(-1)
+    change = p @ torch.arange(-12.0, 13.0)  # [B] the expected changes
+    assert not torch.allclose(change, torch.zeros(3))
+    for pred, v, row in zip(preds, b.speed.tolist(), p, strict=True):
+        assert len(pred.speed_probs) == 13 and sum(pred.speed_probs) == pytest.approx(1.0, abs=1e-5)
+        # the readout is the ego's speed plus the change, clamped to 0 .. speed_max
+        clamped = float(row @ (v + torch.arange(-12.0, 13.0)).clamp(0, 12))
+        assert pred.speed == pytest.approx(clamped, abs=1e-4)
+        assert float(np.dot(pred.speed_probs, np.arange(13))) == pytest.approx(pred.speed, abs=1e-4)
+    # a head that always asks "no change" drives at the ego's speed whatever it is
+    with torch.no_grad():
+        model.speed_head.weight.zero_()
+        model.speed_head.bias.fill_(-30.0)
+        model.speed_head.bias[12] = 30.0
+    assert [p.speed for p in model.predict(proc(samples, targets=False))] == pytest.approx([0.0, 4.5, 11.0], abs=1e-3)
+    with pytest.raises(ConfigError, match="speed_residual=true changes the speed head's label, and it is off"):
+        tiny_model(tmp_path, world="none", cot=False, speed_residual=True)
+    with pytest.raises(ConfigError, match="model.ego_motion=false hides"):
+        tiny_model(tmp_path, world="none", cot=False, speed_head=True, speed_residual=True, ego_motion=False)

@@ -84,6 +84,7 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "loss.scene": (1.0, "traj_sigma"),
     "model.heads_read_front": (False, "backbone"),  # 2026-12-24: the heads read the prompt's last state only before
     "model.ego_motion": (True, "backbone"),  # 2026-12-24: the ego's speed and acceleration always shown before
+    "model.speed_residual": (False, "backbone"),  # 2026-12-24: the speed head's label always absolute before
     # 2026-12-18: downloaded Bench2Drive sets read in their own format; every clip of the folder, no skipping
     "data.format": ("embedded", "stride"),
     "data.split_file": (None, "stride"),

@@ -95,6 +95,13 @@ class ModelConfig:
     # the first waypoint token.
     speed_head: bool = False
     speed_max: int = 24  # m/s, the last bin (speeds above it count as it)
+    # The speed head's label as a change of speed (not in the paper; the residual over
+    # constant velocity): the plan's mean speed minus the ego's, in 1 m/s bins
+    # -speed_max .. speed_max, and Prediction.speed the ego's speed plus the expected change.
+    # The absolute label is the ego's own speed on most frames, so a head can score by
+    # copying the speed number (`deepsight.drive.confusion`); the change is what the scene
+    # asks for (slow for the car ahead, pull away at rest) and copying explains none of it.
+    speed_residual: bool = False
     # A hazard head (not in the paper; an auxiliary perception loss as in TCP's and
     # TransFuser++'s auxiliary heads): two logits on the same hidden state, "an agent in the
     # ego lane within 15 m" and "the ego's light is red within 25 m"
@@ -144,6 +151,12 @@ class ModelConfig:
                               "set model.speed_head, model.hazard_head or model.scene_head")
         if not self.ego_motion and self.ego_past_waypoints:
             raise ConfigError("model.ego_past_waypoints=true shows the ego's motion that "
+                              "model.ego_motion=false hides: set one of them the other way")
+        if self.speed_residual and not self.speed_head:
+            raise ConfigError("model.speed_residual=true changes the speed head's label, and it is off: "
+                              "set model.speed_head=true")
+        if self.speed_residual and not self.ego_motion:
+            raise ConfigError("model.speed_residual=true adds the change to the ego's speed, which "
                               "model.ego_motion=false hides: set one of them the other way")
         if self.speed_max < 1:
             raise ConfigError(f"model.speed_max={self.speed_max}: must be >= 1 m/s")

@@ -12,7 +12,8 @@ query positions. From the last hidden states:
   in training and generated one by one at inference, L_world = CE over them;
 - CoT and trajectory: LM cross-entropy over their tokens (Sec. 3.4);
 - with model.speed_head (not in the paper): a linear head on h at the prompt's last token
-  classifies the label plan's mean speed (two-hot over 1 m/s bins), L_speed = CE;
+  classifies the label plan's mean speed (two-hot over 1 m/s bins; with model.speed_residual
+  its change from the ego's speed), L_speed = CE;
   with model.hazard_head, two logits there (an agent ahead in the lane, a red light),
   L_hazard = BCE against the annotations' flags; with model.scene_head, one logit per scene
   cue and one for the expert's braking decision (SCENE_FLAGS), L_scene = BCE.
@@ -193,7 +194,7 @@ class DeepSightOutput:
     cot_logits: torch.Tensor | None  # [N_cot, V] logits at the CoT targets (batch order)
     world_pred: torch.Tensor | None  # [B, F, T, D] features mode
     code_logits: torch.Tensor | None  # [B, F*T, codebook] codes mode
-    speed_logits: torch.Tensor | None = None  # [B, speed_max + 1] (model.speed_head)
+    speed_logits: torch.Tensor | None = None  # [B, speed_max + 1], residual [B, 2 speed_max + 1] (model.speed_head)
     hazard_logits: torch.Tensor | None = None  # [B, 2] (model.hazard_head)
     scene_logits: torch.Tensor | None = None  # [B, len(SCENE_FLAGS)] (model.scene_head)
 
@@ -270,7 +271,8 @@ class DeepSightModel(nn.Module):
         self.front_tokens = (cfg.model.image_height // 28) * (cfg.model.image_width // 28)  # patch 14 x merge 2
         front = self.front_tokens * hidden if cfg.model.heads_read_front else 0
         if cfg.model.speed_head:
-            self.speed_head = nn.Linear(hidden + front, cfg.model.speed_max + 1).to(vlm.dtype)
+            bins = cfg.model.speed_max * (2 if cfg.model.speed_residual else 1) + 1  # speeds, or changes
+            self.speed_head = nn.Linear(hidden + front, bins).to(vlm.dtype)
         if cfg.model.hazard_head:
             self.hazard_head = nn.Linear(front or hidden, 2).to(vlm.dtype)
             # loss.hazard_pos_weight, made once; not persistent: checkpoints keep the config, not it
@@ -417,7 +419,7 @@ class DeepSightModel(nn.Module):
             if batch.waypoints is None:
                 raise ValueError("model.speed_head needs the batch's label waypoints (processor(samples, targets=True))")
             speed_logits = self.speed_head(speed_in).float()  # [B, S]
-            q = two_hot(plan_speed(batch.waypoints.float(), self.cfg.actions.dt), self.cfg.model.speed_max)
+            q = self._speed_target(plan_speed(batch.waypoints.float(), self.cfg.actions.dt), batch.speed)
             losses["speed"] = -(q * speed_logits.log_softmax(-1)).sum(-1).mean()
         if self.cfg.model.hazard_head:
             if batch.hazards is None:
@@ -450,12 +452,28 @@ class DeepSightModel(nn.Module):
         front = h[first].view(B, T * h.shape[-1])
         return torch.cat([h_last, front], -1), front
 
-    def _speed(self, x: torch.Tensor) -> list[tuple[float, list[float]] | None]:
-        """The speed head's expected value (m/s) and its distribution over the whole m/s bins,
-        from its inputs [B, *] (`_head_inputs`)."""
+    def _speed_target(self, label: torch.Tensor, ego: torch.Tensor) -> torch.Tensor:
+        """The speed head's two-hot target [B, bins] for label speeds [B] at ego speeds [B]:
+        over the speeds 0 .. speed_max, or with model.speed_residual over the changes
+        -speed_max .. speed_max (bin i is the change i - speed_max)."""
+        M = self.cfg.model.speed_max
+        if not self.cfg.model.speed_residual:
+            return two_hot(label, M)
+        return two_hot(label - ego.to(label) + M, 2 * M)
+
+    def _speed(self, x: torch.Tensor, ego: torch.Tensor) -> list[tuple[float, list[float]] | None]:
+        """The speed head's expected value (m/s) and its distribution over the whole m/s bins
+        0 .. speed_max, from its inputs [B, *] (`_head_inputs`) at the ego speeds [B]. With
+        model.speed_residual each change bin d moves to the speed ego + d (clamped to the
+        range, split between the two bins around it), so both read as absolute speeds."""
         if not self.cfg.model.speed_head:
             return [None] * x.shape[0]
         p = self.speed_head(x).float().softmax(-1)  # [B, S]
+        if self.cfg.model.speed_residual:
+            M = self.cfg.model.speed_max
+            d = torch.arange(-M, M + 1, dtype=p.dtype, device=p.device)  # [2M+1] the changes
+            v = ego.to(p)[:, None] + d  # [B, 2M+1] the speeds they lead to
+            p = torch.einsum("bk,bks->bs", p, two_hot(v.flatten(), M).view(*v.shape, M + 1))  # [B, M+1]
         v = p @ torch.arange(p.shape[1], dtype=p.dtype, device=p.device)
         return [(float(x), row) for x, row in zip(v, p.tolist(), strict=True)]
 
@@ -597,7 +615,7 @@ class DeepSightModel(nn.Module):
         world = self.world.read(self, d.hidden, d.prompt_ids)  # [B, F, T, D] (features) or None
         # left-padded prompts: the last column is each one's end
         speed_in, flags_in = self._head_inputs(d.hidden, d.prompt_ids, d.hidden[:, -1])
-        speeds, hazards = self._speed(speed_in), self._hazards(flags_in)
+        speeds, hazards = self._speed(speed_in, batch.speed), self._hazards(flags_in)
         grammars = [self._grammar(constrained, force_cot) for _ in range(B)]
         requests: list[Any] = [next(g) for g in grammars]
         parsed: list[_Parsed | None] = [None] * B
