@@ -147,8 +147,10 @@ def test_resume_and_finished_runs(tmp_path, sim_clips):
 
 def test_require_prepared_names_what_is_missing_and_the_command(tmp_path, sim_clips):
     """require_prepared=true makes nothing: a missing artifact is an error naming it and
-    `python -m deepsight.prepare`; once prepared, the same training runs and makes nothing."""
+    `python -m deepsight.prepare`; once prepared, the same training runs and makes nothing.
+    Heads that read the front camera refuse a camera list that does not start with it."""
     from deepsight.cache import NotPreparedError
+    from deepsight.config import ConfigError
     from deepsight.prepare import prepare
 
     def cfg(*extra: str):
@@ -157,6 +159,8 @@ def test_require_prepared_names_what_is_missing_and_the_command(tmp_path, sim_cl
 
     with pytest.raises(NotPreparedError, match=r"clips: .*nowhere holds none; run `python -m deepsight.prepare"):
         prepare(cfg("require_prepared=true", f"paths.clips={tmp_path / 'nowhere'}"))
+    with pytest.raises(ConfigError, match=r"heads_read_front=true reads the first camera .* \['rgb_back'\]"):
+        prepare(cfg("model.speed_head=true", "model.heads_read_front=true", "data.cameras=[rgb_back,rgb_front]"))
     with pytest.raises(NotPreparedError, match=r"CoT annotations \(scene\): .* not cached in .*deepsight.prepare"):
         train(cfg("require_prepared=true"), run_dir=tmp_path / "run")
     assert not (tmp_path / "run" / "checkpoints").exists()

@@ -169,6 +169,9 @@ def _prepare(cfg: DictConfig, require: bool, progress: bool) -> Prepared:
         raise ConfigError(f"world.source={cfg.world.source} with data.format=nuscenes: nuScenes has no top-down "
                           "camera; its BEV targets are drawn from the keyframes' boxes (world.source=annotations), "
                           "or use world.view=front (CAM_FRONT)")
+    if cfg.model.get("heads_read_front") and data.cameras[:1] != ["rgb_front"]:
+        raise ConfigError(f"model.heads_read_front=true reads the first camera as the front one, and "
+                          f"data.cameras starts with {data.cameras[:1]}: put rgb_front first")
     clips, rejected = load_clips(data, require, Path(cfg.paths.cache) / "bench2drive", stats)
     pad = data.pad_history
     # Bench2Drive clips: samples that need a bad frame are left out before anything reads
