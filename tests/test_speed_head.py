@@ -187,6 +187,40 @@ def test_hazard_flags_from_boxes(other, want):
     assert hazards(_Anno([ego, other]), 0).tolist() == want
 
 
+def test_hazard_headway_reaches_as_far_as_the_ego_drives_in_that_time(sim_clips):
+    """data.hazard_headway_s: the agent-ahead range is speed x headway, never under 15 m."""
+    from deepsight.data.clips import find_clips
+    from deepsight.data.config import ConfigError, DataConfig
+    from deepsight.data.samples import SampleBuilder, SampleKey
+    from deepsight.data.scene_facts import HAZARD_AHEAD_M, agent_ahead, hazard_range, hazards
+
+    class Moving(_Anno):
+        def __init__(self, boxes: list[dict], speed: float):
+            super().__init__(boxes)
+            self.speed = speed
+
+        def anno(self, frame: int) -> dict:
+            return {"bounding_boxes": self.boxes, "speed": self.speed}
+
+    assert hazard_range(8.0, 3.0) == pytest.approx(24.0) and hazard_range(2.0, 3.0) == HAZARD_AHEAD_M
+    assert hazard_range(8.0, 0.0) == HAZARD_AHEAD_M and hazard_range(-1.0, 3.0) == HAZARD_AHEAD_M
+    ego = {"class": "ego_vehicle", "location": [0.0, 0.0, 0.0], "rotation": [0.0, 0.0, 0.0]}
+    car_20m = {"class": "vehicle", "location": [20.0, 0.0, 0.0]}
+    assert hazards(Moving([ego, car_20m], 8.0), 0).tolist() == [0.0, 0.0]  # off: 15 m
+    assert hazards(Moving([ego, car_20m], 8.0), 0, headway_s=3.0).tolist() == [1.0, 0.0]  # 24 m at 8 m/s
+    assert hazards(Moving([ego, car_20m], 4.0), 0, headway_s=3.0).tolist() == [0.0, 0.0]  # 15 m at 4 m/s
+    # the samples carry the same label, from each frame's recorded speed
+    clips = find_clips(sim_clips).clips
+    b = SampleBuilder(clips, ["rgb_front"], load_images=False, hazards=True, pad_history=True, hazard_headway_s=3.0)
+    for f in range(0, 60, 5):
+        ahead = hazard_range(float(clips[0].anno(f)["speed"]), 3.0)
+        assert b(SampleKey(0, f))["hazards"][0] == float(agent_ahead(clips[0], f, ahead))
+    with pytest.raises(ValueError, match="data.hazard_headway_s=-1"):
+        SampleBuilder(clips, ["rgb_front"], hazard_headway_s=-1.0)
+    with pytest.raises(ConfigError, match="data.hazard_headway_s must be >= 0"):
+        DataConfig.from_cfg({"hazard_headway_s": -1.0})
+
+
 def test_hazard_validation_scores_balanced_accuracy_per_flag():
     from deepsight.metrics.validation import HazardValidation
 

@@ -71,6 +71,7 @@ ADDED_KEYS: dict[str, tuple[Any, str]] = {
     "data.dense_pull_aways": (False, "stride"),  # 2026-12-18: as dense_brakes, for pulling away
     "data.dense_swerves": (False, "stride"),  # 2026-12-18: as dense_brakes, for leaving the lane
     "data.speed_dropout": (0.0, "stride"),  # 2026-12-18: the ego's motion always shown before
+    "data.hazard_headway_s": (0.0, "stride"),  # 2026-12-25: the agent-ahead label always within 15 m before
     # 2026-12-18: the model group's schema (ModelConfig) adds the prompt, fixed until then
     "model.prompt": ("Drive: predict the future world, reason if needed, then plan 4 waypoints.", "backbone"),
     "loss.traj_first": (1.0, "traj_sigma"),

@@ -202,7 +202,8 @@ def train(cfg: DictConfig, run_dir: Path | None = None) -> dict[str, Any]:
     sample_args = dict(world_targets=targets, cot=cot_index.as_source() if cot_index else None,
                        cot_enabled=bool(cfg.cot.enabled), theta_offset=float(data.theta_offset), vision=vision,
                        labels=data.labels, pad_history=pad, waypoints=data.waypoints,
-                       hazards=bool(model.cfg.model.hazard_head), scene=bool(model.cfg.model.scene_head))
+                       hazards=bool(model.cfg.model.hazard_head), scene=bool(model.cfg.model.scene_head),
+                       hazard_headway_s=float(data.hazard_headway_s))
     builder = SampleBuilder(clips, data.cameras, data.history_camera, speed_dropout=data.speed_dropout, **sample_args)
     # validation samples also carry the agents' future boxes (the open-loop collision rate)
     val_builder = SampleBuilder(clips, data.cameras, data.history_camera, future_boxes=True, **sample_args)

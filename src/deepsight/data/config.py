@@ -91,6 +91,11 @@ class DataConfig:
     # against the copycat policy that repeats its own motion; validation and the agent
     # always see them. 0 = off
     speed_dropout: float = 0.0
+    # > 0: the hazard head's "agent ahead" label reaches as far as the ego drives in this
+    # many seconds at its recorded speed, never under 15 m (deepsight.data.scene_facts.
+    # hazard_range): a time headway, so the flag rises when the expert starts to brake,
+    # not under 2 s before contact at 8 m/s. 0 = the fixed 15 m
+    hazard_headway_s: float = 0.0
     val_fraction: float = 0.15  # of clips, stratified by scenario type
     # validation samples, evenly spaced over the val clips (null: every one, as a
     # benchmark's protocol scores its whole val split)
@@ -116,6 +121,8 @@ class DataConfig:
             raise ConfigError(f"data.stride must be >= 1, got {cfg.stride}")
         if cfg.format not in FORMATS:
             raise ConfigError(f"data.format={cfg.format!r}: must be one of {list(FORMATS)}")
+        if cfg.hazard_headway_s < 0:
+            raise ConfigError(f"data.hazard_headway_s must be >= 0 (0 = the fixed 15 m), got {cfg.hazard_headway_s}")
         if cfg.waypoints < 1:
             raise ConfigError(f"data.waypoints must be >= 1, got {cfg.waypoints}")
         if cfg.split is not None and cfg.format != "nuscenes":

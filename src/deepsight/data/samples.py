@@ -129,13 +129,16 @@ class SampleBuilder:
         waypoints: int = WAYPOINTS,
         hazards: bool = False,
         scene: bool = False,
+        hazard_headway_s: float = 0.0,
     ):
         if labels not in LABELS:
             raise ValueError(f"data.labels={labels!r}: expected one of {LABELS}")
         if not 0.0 <= speed_dropout <= 1.0:
             raise ValueError(f"data.speed_dropout={speed_dropout}: must be in [0, 1]")
         self.speed_dropout = speed_dropout
-        self.hazards, self.scene = hazards, scene
+        if hazard_headway_s < 0:
+            raise ValueError(f"data.hazard_headway_s={hazard_headway_s}: must be >= 0 (0 = the fixed range)")
+        self.hazards, self.scene, self.hazard_headway_s = hazards, scene, float(hazard_headway_s)
         self.waypoints = waypoints
         self.labels, self.pad_history, self.with_targets = labels, pad_history, with_targets
         self.with_future_boxes = future_boxes
@@ -192,7 +195,7 @@ class SampleBuilder:
             sample["waypoints"] = self._waypoints(clip, t, a, (x, y, yaw))  # [waypoints, 2]
         if self.with_targets and self.hazards:  # the hazard head's target (deepsight.data.scene_facts)
             try:
-                sample["hazards"] = scene_hazards(clip, t)
+                sample["hazards"] = scene_hazards(clip, t, self.hazard_headway_s)
             except (KeyError, IndexError, TypeError) as e:
                 raise ClipError(f"{clip.path}/anno/{t:05d}.json.gz: bounding_boxes lack {e} (the hazard head's "
                                 "labels need the ego box first, location, rotation)") from e

@@ -51,10 +51,19 @@ def red_light(clip: Annotated, frame: int, ahead: float) -> bool | None:
     return None
 
 
-def hazards(clip: Annotated, frame: int) -> np.ndarray:
+def hazard_range(speed: float, headway_s: float = 0.0) -> float:
+    """The hazard head's "agent ahead" range in m: HAZARD_AHEAD_M, or where farther the
+    distance the ego covers in `headway_s` at `speed` (`data.hazard_headway_s`; 0 = off).
+    15 m is under 2 s at 8 m/s, later than the expert starts to brake."""
+    return max(HAZARD_AHEAD_M, headway_s * max(speed, 0.0))
+
+
+def hazards(clip: Annotated, frame: int, headway_s: float = 0.0) -> np.ndarray:
     """The hazard head's target [len(HAZARDS)] in {0, 1}: an agent in the ego lane within
-    HAZARD_AHEAD_M, a red light within LIGHT_AHEAD_M."""
-    return np.array([agent_ahead(clip, frame, HAZARD_AHEAD_M), red_light(clip, frame, LIGHT_AHEAD_M) is True],
+    `hazard_range` (the annotation's `speed` times `headway_s`, at least HAZARD_AHEAD_M),
+    a red light within LIGHT_AHEAD_M."""
+    ahead = hazard_range(float(clip.anno(frame)["speed"]), headway_s) if headway_s else HAZARD_AHEAD_M
+    return np.array([agent_ahead(clip, frame, ahead), red_light(clip, frame, LIGHT_AHEAD_M) is True],
                     dtype=np.float32)
 
 

@@ -6,7 +6,8 @@ Behaviour cloning from observation histories learns to repeat the ego's own moti
 the data lets it (de Haan et al., "Causal Confusion in Imitation Learning", NeurIPS 2019;
 Wen et al., "Fighting Copycat Agents", NeurIPS 2020): the expert drives slowly when a car
 is close ahead, so "slow" predicts "car ahead" as well as the image does. On the run's own
-validation samples, split by the annotation's flag "an agent in the ego lane within 15 m",
+validation samples, split by the annotation's flag "an agent in the ego lane within 15 m"
+(or the run's `data.hazard_headway_s` range: the label its hazard head learned),
 this reads every sample several times: as recorded, with the ego's speed replaced by each
 of `--speeds` (acceleration 0), and with the history frames replaced by the current front
 frame (a camera that shows no motion). Per flag and input it reports the share of samples
@@ -65,7 +66,9 @@ def confusion_table(run: str | Path, clips_root: str | Path | None = None, sampl
     clips, builder, split, labels = run_samples(loaded, clips_root)
     keys = [k for k in index_samples(clips, 5, history=0) if split[k.clip] in ("val", "other")]
     # the flags through the training code: an annotation without boxes is a ClipError naming its file
-    flagger = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True, hazards=True)
+    headway = float(((loaded.results.get("config") or {}).get("data") or {}).get("hazard_headway_s") or 0.0)
+    flagger = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True, hazards=True,
+                            hazard_headway_s=headway)  # the run's own label
     flags = np.array([flagger(k)["hazards"][FLAG] > 0.5 for k in keys], bool)
     groups = {"agent_ahead": np.flatnonzero(flags), "clear": np.flatnonzero(~flags)}
     picked = {g: idx[np.linspace(0, len(idx) - 1, min(samples, len(idx))).astype(int)] if len(idx) else idx
