@@ -93,8 +93,9 @@ class DataConfig:
     speed_dropout: float = 0.0
     # > 0: the hazard head's "agent ahead" label reaches as far as the ego drives in this
     # many seconds at its recorded speed, never under 15 m (deepsight.data.scene_facts.
-    # hazard_range): a time headway, so the flag rises when the expert starts to brake,
-    # not under 2 s before contact at 8 m/s. 0 = the fixed 15 m
+    # hazard_range): a time headway instead of a fixed range, which at 8 m/s is under 2 s.
+    # In the expert's data a 3 s flag at speed is mostly car following, not braking
+    # (docs/driving_results.md). 0 = the fixed 15 m
     hazard_headway_s: float = 0.0
     val_fraction: float = 0.15  # of clips, stratified by scenario type
     # validation samples, evenly spaced over the val clips (null: every one, as a

@@ -53,8 +53,8 @@ def red_light(clip: Annotated, frame: int, ahead: float) -> bool | None:
 
 def hazard_range(speed: float, headway_s: float = 0.0) -> float:
     """The hazard head's "agent ahead" range in m: HAZARD_AHEAD_M, or where farther the
-    distance the ego covers in `headway_s` at `speed` (`data.hazard_headway_s`; 0 = off).
-    15 m is under 2 s at 8 m/s, later than the expert starts to brake."""
+    distance the ego covers in `headway_s` at `speed` (`data.hazard_headway_s`; 0 = off):
+    15 m is under 2 s at 8 m/s."""
     return max(HAZARD_AHEAD_M, headway_s * max(speed, 0.0))
 
 
