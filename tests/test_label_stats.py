@@ -5,7 +5,15 @@ import json
 import numpy as np
 
 from deepsight.data.clips import find_clips
-from deepsight.data.label_stats import clip_source, label_counts, label_table, main, summarise
+from deepsight.data.label_stats import (
+    agents_close,
+    clip_source,
+    label_counts,
+    label_table,
+    main,
+    summarise,
+)
+from deepsight.data.samples import SampleKey
 from tests.clip_fixture import write_clip
 
 
@@ -17,7 +25,10 @@ def test_label_counts_classifies_brake_turn_and_pull_away():
                    np.zeros((4, 2)), np.concatenate([t * 2, 0 * t], axis=1) + [1.5, 0]])
     c = label_counts(speed, wp)
     assert c == {"samples": 6, "moving": 4, "brake": 2, "hard_brake": 1, "turn": 1, "swerve": 0, "rest": 2,
-                 "pull_away": 1}
+                 "pull_away": 1, "fast": 4, "close": 0, "close_brake": 0}
+    # an agent within the headway makes a fast sample close; at rest it counts nothing
+    near = np.array([True, True, False, False, True, False])
+    assert [label_counts(speed, wp, ahead=near)[k] for k in ("close", "close_brake")] == [2, 1]
     # the turn is a swerve only where the route runs straight on (far point ahead), not at a junction turn
     ahead = np.tile([50.0, 3.5], (6, 1))
     assert label_counts(speed, wp, far=ahead)["swerve"] == 1
@@ -110,3 +121,28 @@ def test_dense_swerves_are_lane_departures_where_the_route_runs_straight_on(tmp_
         [f for f in range(20) if f % 5]
     assert [k.frame for k in dense_keys(clips, 5, "turn", labels="future", progress=False)] == \
         [f for f in range(40) if f % 5]
+
+
+def test_close_counts_agents_in_the_lane_within_a_two_second_headway(tmp_path):
+    """At 8 m/s the headway reaches 16 m: a car 12 m ahead (frames 0-9) is close, one
+    20 m ahead (frames 10-19) or beside the lane (frames 20-29) is not; at 5 m/s nothing
+    is fast, so nothing is close."""
+    import gzip
+
+    fast = write_clip(tmp_path, "ParkedObstacle_Embedded_Route1_Weather0", frames=60, speed=8.0, yaw_rate=0.0)
+    slow = write_clip(tmp_path, "ParkedObstacle_Embedded_Route2_Weather0", frames=60, speed=5.0, yaw_rate=0.0)
+    for clip in (fast, slow):
+        for i in range(30):
+            f = clip / "anno" / f"{i:05d}.json.gz"
+            a = json.loads(gzip.open(f).read())
+            dx, dy = (12.0, 0.0) if i < 10 else (20.0, 0.0) if i < 20 else (12.0, 4.0)
+            a["bounding_boxes"].append({"class": "vehicle", "id": 7, "location": [a["x"] + dx, a["y"] + dy, 0],
+                                        "rotation": [0, 0, 0], "extent": [2.4, 1.0, 0.8]})
+            with gzip.open(f, "wt") as out:
+                json.dump(a, out)
+    clips = find_clips(tmp_path).clips
+    table = label_table(clips, labels="future", stride=5, progress=False)
+    assert table[["fast", "close", "close_brake"]].sum().tolist() == [8, 2, 0]  # frames 0 and 5 of the fast clip
+    tot = summarise(table)
+    assert tot.loc["clean", "close_%"] == 25.0 and tot.loc["clean", "close_brake_%"] == 0.0
+    assert agents_close(clips, [SampleKey(1, 0)], np.array([8.0])).tolist() == [True]  # as fast, the slow clip's car

@@ -10,7 +10,10 @@ For every sample (every `--stride` frames) it counts, among moving samples (>= 2
 the route runs straight on: its far command point, ~50 m ahead, within `STRAIGHT` of the
 heading; leaving the lane to pass an obstacle or make room, not a junction turn or a
 bend); among samples at rest: `pull_away` (the label ends more than 2 m
-ahead). The source is read from each clip's
+ahead). Among samples at speed (>= 6 m/s, `fast`): `close` (an annotated agent in the ego
+lane within a 2 s headway, `scene_facts.hazard_range`) and `close_brake` (close, and the
+label brakes): how often the data shows the ego fast and close behind an agent, the state
+a learner that closes in too fast must recover from. The source is read from each clip's
 meta.json: `dagger` (a trained run drove, `driver`), `dart` (noise on the executed
 control) or `clean` (the expert drove). Clips that cannot be read are counted and named.
 """
@@ -32,11 +35,15 @@ from deepsight.data.balance import motions
 from deepsight.data.clips import FORMATS, Clip, ClipError, clips_fingerprint, find_clips
 from deepsight.data.datamodule import scenario_of
 from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_samples
+from deepsight.data.scene_facts import agent_ahead, hazard_range
 from deepsight.geometry import to_ego
 
 MOVING = 2.0  # m/s
 REST = 0.5  # m/s, as data.balance's standstill
-COUNTS = ("samples", "moving", "brake", "hard_brake", "turn", "swerve", "rest", "pull_away")
+FAST = 6.0  # m/s: where 15 m ahead is under 2.5 s
+HEADWAY_S = 2.0  # s: `close` reaches max(15 m, HEADWAY_S x speed)
+COUNTS = ("samples", "moving", "brake", "hard_brake", "turn", "swerve", "rest", "pull_away",
+          "fast", "close", "close_brake")
 STRAIGHT = 0.15  # |lateral / ahead| of the far command point on a route that runs straight on (~8.5 deg)
 
 
@@ -48,10 +55,12 @@ def clip_source(clip: Clip) -> str:
 
 
 def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
-                far: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                far: np.ndarray | None = None, ahead: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The module docstring's categories as boolean masks [N], from speeds [N], labels (or
-    plans) [N, T, 2] and, for `swerve`, the far command points [N, 2] in the ego frame
-    (without them no sample is a swerve); `moving` and `rest` are the bases of the shares."""
+    plans) [N, T, 2], for `swerve` the far command points [N, 2] in the ego frame (without
+    them no sample is a swerve) and for `close` whether an agent is in the lane within the
+    headway [N] (without it none is close); `moving`, `rest` and `fast` are the bases of the
+    shares."""
     speed, wp = np.asarray(speed, float), np.asarray(waypoints, float).reshape(len(speed), -1, 2)
     straight = np.zeros(len(speed), bool)
     if far is not None:
@@ -59,10 +68,12 @@ def label_masks(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
         straight = (far[:, 0] > 10.0) & (np.abs(far[:, 1]) < STRAIGHT * far[:, 0])
     cv_end = speed * dt * wp.shape[1]
     end_x, end_y = wp[:, -1, 0], wp[:, -1, 1]
-    moving, rest = speed >= MOVING, speed < REST
-    return {"moving": moving, "brake": moving & (end_x < 0.8 * cv_end), "hard_brake": moving & (end_x < 0.5 * cv_end),
+    moving, rest, fast = speed >= MOVING, speed < REST, speed >= FAST
+    brake = moving & (end_x < 0.8 * cv_end)
+    close = fast & (np.zeros(len(speed), bool) if ahead is None else np.asarray(ahead, bool).reshape(len(speed)))
+    return {"moving": moving, "brake": brake, "hard_brake": moving & (end_x < 0.5 * cv_end),
             "turn": moving & (np.abs(end_y) > 1.0), "swerve": moving & (np.abs(end_y) > 1.0) & straight,
-            "rest": rest, "pull_away": rest & (end_x > 2.0)}
+            "rest": rest, "pull_away": rest & (end_x > 2.0), "fast": fast, "close": close, "close_brake": close & brake}
 
 
 def far_points(builder: SampleBuilder, keys: Sequence[SampleKey]) -> np.ndarray:
@@ -76,6 +87,19 @@ def far_points(builder: SampleBuilder, keys: Sequence[SampleKey]) -> np.ndarray:
         except KeyError as e:
             raise ClipError(f"{clip.path}/anno/{k.frame:05d}.json.gz: missing key {e}") from e
         out[i] = to_ego(far, *builder.pose(clip, k.frame))[0]
+    return out
+
+
+def agents_close(clips: Sequence[Clip], keys: Sequence[SampleKey], speed: np.ndarray) -> np.ndarray:
+    """Whether an annotated agent is in the ego lane within a HEADWAY_S headway [N], for
+    the keys at FAST speed (the others are False: reading their boxes would count nothing)."""
+    out = np.zeros(len(keys), bool)
+    for i, (k, s) in enumerate(zip(keys, speed, strict=True)):
+        if s >= FAST:
+            try:
+                out[i] = agent_ahead(clips[k.clip], k.frame, hazard_range(float(s), HEADWAY_S))
+            except KeyError as e:
+                raise ClipError(f"{clips[k.clip].path}/anno/{k.frame:05d}.json.gz: missing key {e}") from e
     return out
 
 
@@ -127,9 +151,11 @@ def _dense_keys(clips: Sequence[Clip], stride: int, category: str, labels: str, 
 
 
 def label_counts(speed: np.ndarray, waypoints: np.ndarray, dt: float = 0.5,
-                 far: np.ndarray | None = None) -> dict[str, int]:
-    """The module docstring's counts from speeds [N], labels [N, T, 2] and far points [N, 2]."""
-    return {"samples": len(speed), **{k: int(m.sum()) for k, m in label_masks(speed, waypoints, dt, far).items()}}
+                 far: np.ndarray | None = None, ahead: np.ndarray | None = None) -> dict[str, int]:
+    """The module docstring's counts from speeds [N], labels [N, T, 2], far points [N, 2]
+    and agents within the headway [N]."""
+    masks = label_masks(speed, waypoints, dt, far, ahead)
+    return {"samples": len(speed), **{k: int(m.sum()) for k, m in masks.items()}}
 
 
 def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int = 5,
@@ -139,22 +165,23 @@ def label_table(clips: Sequence[Clip], labels: str = "expert_plan", stride: int 
     keys = index_samples(clips, stride, history=0)
     speed, wp = motions(builder, keys, progress=progress)
     far = far_points(builder, keys)
+    ahead = agents_close(clips, keys, speed)
     groups = np.array([f"{clip_source(clips[k.clip])}\t{scenario_of(clips[k.clip])}" for k in keys])
     rows = []
     for g in sorted(set(groups)):
         source, scenario = g.split("\t")
         sel = groups == g
         n_clips = sum(1 for c in clips if clip_source(c) == source and scenario_of(c) == scenario)
-        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel], far=far[sel])})
+        rows.append({"source": source, "scenario": scenario, "clips": n_clips, **label_counts(speed[sel], wp[sel], far=far[sel], ahead=ahead[sel])})
     return pd.DataFrame(rows, columns=["source", "scenario", "clips", *COUNTS])
 
 
 def summarise(table: pd.DataFrame) -> pd.DataFrame:
     """Totals per source, with the shares that matter: brake, turn and swerve per moving sample,
-    pull-away per sample at rest (in %)."""
+    pull-away per sample at rest, close per fast sample and close_brake per close one (in %)."""
     tot = table.groupby("source")[["clips", *COUNTS]].sum()
     for k, base in (("brake", "moving"), ("hard_brake", "moving"), ("turn", "moving"), ("swerve", "moving"),
-                    ("pull_away", "rest")):
+                    ("pull_away", "rest"), ("close", "fast"), ("close_brake", "close")):
         tot[f"{k}_%"] = (100 * tot[k] / tot[base].where(tot[base] > 0)).round(1)
     return tot
 
