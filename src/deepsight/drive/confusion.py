@@ -63,12 +63,12 @@ def confusion_table(run: str | Path, clips_root: str | Path | None = None, sampl
     """One row per (flag, input) with the module docstring's columns (unrounded)."""
     loaded = load_run(run)
     cfg = loaded.model.cfg
-    clips, builder, split, labels = run_samples(loaded, clips_root)
-    keys = [k for k in index_samples(clips, 5, history=0) if split[k.clip] in ("val", "other")]
+    rs = run_samples(loaded, clips_root)
+    clips, builder = rs.clips, rs.builder
+    keys = [k for k in index_samples(clips, 5, history=0) if rs.split[k.clip] in ("val", "other")]
     # the flags through the training code: an annotation without boxes is a ClipError naming its file
-    headway = float(((loaded.results.get("config") or {}).get("data") or {}).get("hazard_headway_s") or 0.0)
-    flagger = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True, hazards=True,
-                            hazard_headway_s=headway)  # the run's own label
+    flagger = SampleBuilder(clips, cameras=(), load_images=False, labels=rs.labels, pad_history=True, hazards=True,
+                            hazard_headway_s=float(rs.data.get("hazard_headway_s") or 0.0))  # the run's own label
     flags = np.array([flagger(k)["hazards"][FLAG] > 0.5 for k in keys], bool)
     groups = {"agent_ahead": np.flatnonzero(flags), "clear": np.flatnonzero(~flags)}
     picked = {g: idx[np.linspace(0, len(idx) - 1, min(samples, len(idx))).astype(int)] if len(idx) else idx

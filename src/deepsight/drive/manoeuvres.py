@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,7 @@ import torch
 from tqdm import tqdm
 
 from deepsight.data.balance import motions
-from deepsight.data.clips import find_clips
+from deepsight.data.clips import Clip, find_clips
 from deepsight.data.datamodule import split_clips
 from deepsight.data.label_stats import clip_source, label_masks, show
 from deepsight.data.samples import SampleBuilder, index_samples
@@ -70,12 +71,21 @@ def run_splits(clips: list, results: dict, root: Path) -> list[str]:
     return ["val" if i in val else "train" for i in range(len(clips))]
 
 
-def run_samples(loaded: Any, clips_root: str | Path | None = None) -> tuple[list, SampleBuilder, list[str], str]:
-    """A loaded run's clips (CLIPS, else its data.clips, read in its format), the builder of
-    its input samples (its cameras, history camera, yaw offset, labels), each clip's split
-    (`run_splits`) and the label kind: what the open-loop checks read a run's samples with."""
+@dataclass(frozen=True)
+class RunSamples:
+    """What the open-loop checks read a run's samples with (`run_samples`)."""
+
+    clips: list[Clip]
+    builder: SampleBuilder  # the run's input samples: its cameras, history camera, yaw offset, labels
+    split: list[str]  # each clip's split (`run_splits`)
+    labels: str  # the run's data.labels
+    data: dict[str, Any]  # the run's data config as recorded (empty for a run without one)
+
+
+def run_samples(loaded: Any, clips_root: str | Path | None = None) -> RunSamples:
+    """A loaded run's clips (CLIPS, else its data.clips, read in its format) and how it read them."""
     inp = loaded.inputs
-    data_cfg = (loaded.results.get("config") or {}).get("data") or {}
+    data_cfg = dict((loaded.results.get("config") or {}).get("data") or {})
     root = Path(clips_root or data_cfg.get("clips") or "data/clips/embedded")
     clips = find_clips(root, fmt=str(data_cfg.get("format") or "embedded")).clips  # read as the run read them
     if not clips:
@@ -83,7 +93,7 @@ def run_samples(loaded: Any, clips_root: str | Path | None = None) -> tuple[list
     labels = str(data_cfg.get("labels", "expert_plan"))
     builder = SampleBuilder(clips, list(inp["cameras"]), str(inp["history_camera"]), labels=labels,
                             theta_offset=float(inp.get("theta_offset", 0.0)), pad_history=True)
-    return clips, builder, run_splits(clips, loaded.results, root), labels
+    return RunSamples(clips, builder, run_splits(clips, loaded.results, root), labels, data_cfg)
 
 
 def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_group: int = 40,
@@ -91,7 +101,8 @@ def manoeuvre_table(run: str | Path, clips_root: str | Path | None = None, per_g
     """One row per (source, split, light, category) with the module docstring's columns
     (light "any" unless `by_light` gives the distance in metres)."""
     loaded = load_run(run)
-    clips, builder, split, labels = run_samples(loaded, clips_root)
+    rs = run_samples(loaded, clips_root)
+    clips, builder, split, labels = rs.clips, rs.builder, rs.split, rs.labels
     motion = SampleBuilder(clips, cameras=(), load_images=False, labels=labels, pad_history=True)
     keys = index_samples(clips, 5, history=0)
     speed, wp = motions(motion, keys, progress=progress)
