@@ -3,8 +3,9 @@
 import json
 
 import numpy as np
+import pytest
 
-from deepsight.data.clips import find_clips
+from deepsight.data.clips import ClipError, find_clips
 from deepsight.data.label_stats import (
     agents_close,
     clip_source,
@@ -86,8 +87,6 @@ def test_dense_keys_are_the_braking_frames_between_the_stride_samples(tmp_path, 
     assert dropped == 0 and [k.frame for k in keys] == sorted({*range(0, 40, 5), *(k.frame for k in extra)})
 
     # cached: the second call reads the file instead of the annotations; a broken file is named
-    import pytest
-
     import deepsight.data.label_stats as ls
     from deepsight.cache import CacheError
 
@@ -146,3 +145,12 @@ def test_close_counts_agents_in_the_lane_within_a_two_second_headway(tmp_path):
     tot = summarise(table)
     assert tot.loc["clean", "close_%"] == 25.0 and tot.loc["clean", "close_brake_%"] == 0.0
     assert agents_close(clips, [SampleKey(1, 0)], np.array([8.0])).tolist() == [True]  # as fast, the slow clip's car
+    # an annotation whose boxes are unreadable is named, not counted as clear (a new clip:
+    # annotations already read are cached by path)
+    bad = write_clip(tmp_path / "bad", frames=10, speed=8.0, yaw_rate=0.0)
+    f = bad / "anno" / "00000.json.gz"
+    a = json.loads(gzip.open(f).read())
+    with gzip.open(f, "wt") as out:
+        json.dump({**a, "bounding_boxes": []}, out)
+    with pytest.raises(ClipError, match="00000.json.gz: bounding_boxes lack"):
+        agents_close(find_clips(tmp_path / "bad").clips, [SampleKey(0, 0)], np.array([8.0]))

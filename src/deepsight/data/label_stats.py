@@ -11,7 +11,7 @@ the route runs straight on: its far command point, ~50 m ahead, within `STRAIGHT
 heading; leaving the lane to pass an obstacle or make room, not a junction turn or a
 bend); among samples at rest: `pull_away` (the label ends more than 2 m
 ahead). Among samples at speed (>= 6 m/s, `fast`): `close` (an annotated agent in the ego
-lane within a 2 s headway, `scene_facts.hazard_range`) and `close_brake` (close, and the
+lane within a 2 s headway: the hazard head's label at `data.hazard_headway_s=2`) and `close_brake` (close, and the
 label brakes): how often the data shows the ego fast and close behind an agent, the state
 a learner that closes in too fast must recover from. The source is read from each clip's
 meta.json: `dagger` (a trained run drove, `driver`), `dart` (noise on the executed
@@ -35,7 +35,7 @@ from deepsight.data.balance import motions
 from deepsight.data.clips import FORMATS, Clip, ClipError, clips_fingerprint, find_clips
 from deepsight.data.datamodule import scenario_of
 from deepsight.data.samples import LABELS, SampleBuilder, SampleKey, index_samples
-from deepsight.data.scene_facts import agent_ahead, hazard_range
+from deepsight.data.scene_facts import HAZARDS, hazards
 from deepsight.geometry import to_ego
 
 MOVING = 2.0  # m/s
@@ -91,15 +91,19 @@ def far_points(builder: SampleBuilder, keys: Sequence[SampleKey]) -> np.ndarray:
 
 
 def agents_close(clips: Sequence[Clip], keys: Sequence[SampleKey], speed: np.ndarray) -> np.ndarray:
-    """Whether an annotated agent is in the ego lane within a HEADWAY_S headway [N], for
-    the keys at FAST speed (the others are False: reading their boxes would count nothing)."""
+    """The hazard head's `agent_ahead` label at a HEADWAY_S headway (`scene_facts.hazards`,
+    as `data.hazard_headway_s=2` trains it) [N], for the keys at FAST speed (the others are
+    False: at most 15 m there, and `close` counts only fast samples)."""
     out = np.zeros(len(keys), bool)
+    col = HAZARDS.index("agent_ahead")
     for i, (k, s) in enumerate(zip(keys, speed, strict=True)):
         if s >= FAST:
+            clip = clips[k.clip]
             try:
-                out[i] = agent_ahead(clips[k.clip], k.frame, hazard_range(float(s), HEADWAY_S))
-            except KeyError as e:
-                raise ClipError(f"{clips[k.clip].path}/anno/{k.frame:05d}.json.gz: missing key {e}") from e
+                out[i] = hazards(clip, k.frame, HEADWAY_S)[col] > 0.5
+            except (KeyError, IndexError, TypeError) as e:  # as SampleBuilder's hazard labels
+                raise ClipError(f"{clip.path}/anno/{k.frame:05d}.json.gz: bounding_boxes lack {e} "
+                                "(`close` needs the ego box first, location, rotation)") from e
     return out
 
 
