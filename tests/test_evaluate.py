@@ -12,7 +12,14 @@ import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
-from deepsight.evaluate import EvaluationError, agent_factory_from_config, evaluate_agent
+from deepsight.evaluate import (
+    EvaluationError,
+    agent_factory_from_config,
+    check_identity,
+    driver_identity,
+    evaluate_agent,
+    identity_hash,
+)
 from deepsight.metrics.bench2drive import load_results
 from deepsight.sim.agents import ConstantSpeedAgent, ExpertAgent
 from deepsight.sim.routes import RouteSpec, load_routes
@@ -84,6 +91,28 @@ def test_a_route_driven_by_another_agent_is_not_resumed(tmp_path: Path) -> None:
     with pytest.raises(EvaluationError, match="driven_by.json: unreadable"):
         evaluate_agent(ConstantSpeedAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15,
                        identity="aaaaaaaaaaaa")
+
+
+def test_a_longer_route_list_resumes_the_routes_done(tmp_path: Path) -> None:
+    """Two routes, then three in the same folder (32 eval routes, then all 80): the driver is
+    the same, so only the new route drives; records whose hash still held the former route
+    list count as this driver's, while another sim setting is refused."""
+    ident = {"agent": {"speed": 9.0}, "agent_name": "constant_speed", "routes": ["1", "2"], "sim": {"hz": 10.0},
+             "max_steps": 15, "checkpoint": None}
+    d = tmp_path / "cs"
+    assert check_identity(d, ident) == {identity_hash(driver_identity(ident))}
+    evaluate_agent(ConstantSpeedAgent, ROUTES[:2], d, workers=1, progress=False, max_steps=15,
+                   identity=identity_hash(ident))  # the former hash: route list included
+    stamp = {p: p.stat().st_mtime_ns for p in (d / "results").glob("*.json")}
+    longer = {**ident, "routes": ["1", "2", "3"]}
+    accepted = check_identity(d, longer)
+    assert accepted == {identity_hash(ident), identity_hash(driver_identity(longer))}
+    assert json.loads((d / "evaluate.json").read_text())["routes"] == ["1", "2", "3"]
+    m = evaluate_agent(ConstantSpeedAgent, ROUTES[:3], d, workers=1, progress=False, max_steps=15,
+                       identity=identity_hash(driver_identity(longer)), accepted=accepted)
+    assert m.routes_evaluated == 3 and {p: p.stat().st_mtime_ns for p in stamp} == stamp
+    with pytest.raises(EvaluationError, match=r"different \['sim'\]"):
+        check_identity(d, {**longer, "sim": {"hz": 20.0}})
 
 
 def test_a_failing_agent_is_reported_not_dropped(tmp_path: Path, capsys) -> None:

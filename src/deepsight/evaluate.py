@@ -36,7 +36,7 @@ import multiprocessing
 import sys
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -184,10 +184,11 @@ def _run_one(route: RouteSpec) -> RouteRun:
 
 
 def pending_routes(routes: list[RouteSpec], out_dir: str | Path,
-                   identity: str | None = None) -> tuple[list[RouteSpec], list[RouteSpec]]:
+                   identity: str | None = None, accepted: Collection[str] = ()) -> tuple[list[RouteSpec], list[RouteSpec]]:
     """(routes still to run, routes whose result file already exists). With `identity`, a
-    finished route that records another driver (driven_by.json) is refused, naming it; a
-    route without the file (written before it existed) is taken on the folder's evaluate.json."""
+    finished route that records another driver (driven_by.json: neither `identity` nor one
+    of `accepted`) is refused, naming it; a route without the file (written before it
+    existed) is taken on the folder's evaluate.json."""
     todo, done, other = [], [], []
     for r in routes:
         if not result_path(out_dir, r).is_file():
@@ -201,7 +202,7 @@ def pending_routes(routes: list[RouteSpec], out_dir: str | Path,
             except (OSError, ValueError, AttributeError) as e:
                 raise EvaluationError(f"{f}: unreadable ({e}); who drove this route is unknown: give another "
                                       "out=DIR (or remove the route's files)") from e
-            if recorded != identity:
+            if recorded != identity and recorded not in accepted:
                 other.append(f)
     if other:
         raise EvaluationError(f"{len(other)} finished route(s) in {out_dir} were driven by something else than this "
@@ -221,6 +222,7 @@ def evaluate_agent(
     progress: bool = True,
     title: str = "",
     identity: str | None = None,
+    accepted: Collection[str] = (),
 ) -> Bench2DriveMetrics:
     """Run `agent_factory()` closed-loop over `routes` and score them (see module doc).
 
@@ -235,7 +237,7 @@ def evaluate_agent(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     world_cfg = world_cfg or WorldConfig()
-    todo, done = pending_routes(routes, out, identity)
+    todo, done = pending_routes(routes, out, identity, accepted)
     if done:
         print(f"evaluate: {len(done)} of {len(routes)} routes already have results in {out / 'results'}: "
               f"skipped ({', '.join(route_id(r) for r in done[:8])}{' ...' if len(done) > 8 else ''})")
@@ -382,23 +384,34 @@ def checkpoint_stamp(agent_cfg: Any) -> dict | None:
     return {"path": str(ckpt), "size": ckpt.stat().st_size, "mtime": ckpt.stat().st_mtime} if ckpt.is_file() else None
 
 
-def check_identity(out_dir: str | Path, identity: dict) -> None:
+def driver_identity(identity: dict) -> dict:
+    """An `evaluation_identity` without its route list: what one route's record depends on
+    (a route drives the same whichever other routes share the folder)."""
+    return {k: v for k, v in identity.items() if k != "routes"}
+
+
+def check_identity(out_dir: str | Path, identity: dict) -> set[str]:
     """Record what drives into `out_dir` (evaluate.json); refuse to resume a folder whose
-    routes were driven by another agent, run, route set or sim config."""
+    routes were driven by another agent, run or sim config. Another route list is resumed
+    (32 routes, then all 80, drive only the 48 new ones). Returns the route hashes
+    (driven_by.json) that count as this driver's: the driver identity's, and the folder's
+    former full identity's (route records written before routes left the hash)."""
     out = Path(out_dir)
     f = out / IDENTITY_FILE
+    accepted = {identity_hash(driver_identity(identity))}
     if f.is_file():
         before = json.loads(f.read_text())
-        diff = sorted(k for k in set(before) | set(identity) if before.get(k) != identity.get(k))
+        diff = sorted(k for k in set(before) | set(identity) if k != "routes" and before.get(k) != identity.get(k))
         if diff:
             raise EvaluationError(f"{f}: this folder was evaluated with a different {diff}; resuming would mix "
                                   "results: give another out=DIR (or remove the folder)")
-        return
-    if out.is_dir() and any((out / "results").glob("*.json")):
+        accepted.add(identity_hash(before))
+    elif out.is_dir() and any((out / "results").glob("*.json")):
         raise EvaluationError(f"{out}: holds route results but no {IDENTITY_FILE} (who drove them is unknown): "
                               "give another out=DIR")
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(f, identity)
+    return accepted
 
 
 def plain_config(agent_cfg: Any) -> dict:
@@ -481,12 +494,12 @@ def run_evaluation(cfg: Any, out: str | Path, agent_name: str, routes_name: str)
     sensors_cfg = OmegaConf.to_container(cfg.sensors, resolve=True) if cfg.get("sensors") is not None else None
     print(f"evaluate: agent={agent_name} routes={routes_name} ({len(routes)}) workers={cfg.workers} -> {out}")
     identity = evaluation_identity(cfg, agent_name, routes)
-    check_identity(out, identity)
+    accepted = check_identity(out, identity)
     t0 = time.perf_counter()
     metrics = evaluate_agent(agent_factory_from_config(cfg.agent), routes, out, workers=int(cfg.workers),
                              world_cfg=world_cfg, sensors_cfg=sensors_cfg, max_steps=cfg.max_steps,
                              title=f"Bench2Drive metrics: agent={agent_name} routes={routes_name}",
-                             identity=identity_hash(identity))
+                             identity=identity_hash(driver_identity(identity)), accepted=accepted)
     print(f"evaluate: {len(routes)} routes in {time.perf_counter() - t0:.1f} s wall -> {out}")
     if cfg.video != "none":
         from deepsight.sim.replay import render_videos
