@@ -113,6 +113,10 @@ def test_a_longer_route_list_resumes_the_routes_done(tmp_path: Path) -> None:
     assert m.routes_evaluated == 3 and {p: p.stat().st_mtime_ns for p in stamp} == stamp
     with pytest.raises(EvaluationError, match=r"different \['sim'\]"):
         check_identity(d, {**longer, "sim": {"hz": 20.0}})
+    (d / "evaluate.json").write_text("{not json")  # a damaged record is named, the routes kept
+    with pytest.raises(EvaluationError, match="evaluate.json: unreadable"):
+        check_identity(d, longer)
+    assert len(list((d / "results").glob("*.json"))) == 3
 
 
 def test_a_failing_agent_is_reported_not_dropped(tmp_path: Path, capsys) -> None:

@@ -400,7 +400,10 @@ def check_identity(out_dir: str | Path, identity: dict) -> set[str]:
     f = out / IDENTITY_FILE
     accepted = {identity_hash(driver_identity(identity))}
     if f.is_file():
-        before = json.loads(f.read_text())
+        try:
+            before = json.loads(f.read_text())
+        except (OSError, ValueError) as e:
+            raise EvaluationError(f"{f}: unreadable ({e}); who drove this folder is unknown: give another out=DIR") from e
         diff = sorted(k for k in set(before) | set(identity) if k != "routes" and before.get(k) != identity.get(k))
         if diff:
             raise EvaluationError(f"{f}: this folder was evaluated with a different {diff}; resuming would mix "
