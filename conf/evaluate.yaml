@@ -20,7 +20,7 @@ hydra:
   job:
     chdir: false
   run:
-    dir: ${paths.runs}/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${first:${out},${paths.runs}/evaluate/${now:%Y-%m-%d_%H-%M-%S}}  # out= holds its own .hydra and log
   sweep:
     dir: ${paths.runs}/evaluate/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

@@ -170,6 +170,8 @@ def test_cli_runs_and_scores(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
     assert "routes: 10 evaluated of 10 expected" in res.stdout and "Multi-Ability" in res.stdout
     assert len(list((out / "results").glob("*.json"))) == 10 and (out / "metrics.json").is_file()
+    # Hydra's config and log go into out=, not into a dated folder beside it
+    assert (out / ".hydra" / "config.yaml").is_file() and not (tmp_path / "runs" / "evaluate").exists()
     # resuming the folder with another agent is refused, naming what differs; nothing is overwritten
     again = subprocess.run([sys.executable, "-m", "deepsight.evaluate", "agent=expert", "routes=dev10",
                             "max_steps=30", f"out={out}", "workers=2", "video=none"], capture_output=True,

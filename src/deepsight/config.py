@@ -33,6 +33,10 @@ def _required(hint: str) -> Any:
 if not OmegaConf.has_resolver("required"):
     OmegaConf.register_new_resolver("required", _required)
 
+# `${first:${out},<default>}`: the first value that is not null (oc.select gives back a null).
+if not OmegaConf.has_resolver("first"):
+    OmegaConf.register_new_resolver("first", lambda *values: next((v for v in values if v is not None), None))
+
 
 def to_plain(cfg: Any) -> Any:
     """OmegaConf nodes -> plain dicts/lists (resolved); anything else unchanged."""
