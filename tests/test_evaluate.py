@@ -111,6 +111,14 @@ def test_a_longer_route_list_resumes_the_routes_done(tmp_path: Path) -> None:
     m = evaluate_agent(ConstantSpeedAgent, ROUTES[:3], d, workers=1, progress=False, max_steps=15,
                        identity=identity_hash(driver_identity(longer)), accepted=accepted)
     assert m.routes_evaluated == 3 and {p: p.stat().st_mtime_ns for p in stamp} == stamp
+    # the former records now carry the driver's hash: a third list resumes without the old one
+    driven = {json.loads(f.read_text())["identity"] for f in d.glob("**/driven_by.json")}
+    assert driven == {identity_hash(driver_identity(longer))}
+    check_identity(d, {**ident, "routes": ["1"]})
+    shorter = check_identity(d, longer)
+    assert identity_hash(ident) not in shorter
+    assert evaluate_agent(ConstantSpeedAgent, ROUTES[:3], d, workers=1, progress=False, max_steps=15,
+                          identity=identity_hash(driver_identity(longer)), accepted=shorter).routes_evaluated == 3
     with pytest.raises(EvaluationError, match=r"different \['sim'\]"):
         check_identity(d, {**longer, "sim": {"hz": 20.0}})
     (d / "evaluate.json").write_text("{not json")  # a damaged record is named, the routes kept

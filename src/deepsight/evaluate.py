@@ -188,8 +188,10 @@ def pending_routes(routes: list[RouteSpec], out_dir: str | Path,
     """(routes still to run, routes whose result file already exists). With `identity`, a
     finished route that records another driver (driven_by.json: neither `identity` nor one
     of `accepted`) is refused, naming it; a route without the file (written before it
-    existed) is taken on the folder's evaluate.json."""
-    todo, done, other = [], [], []
+    existed) is taken on the folder's evaluate.json. Records under an accepted former hash
+    are rewritten to `identity` once nothing is refused, so the folder stays resumable after
+    evaluate.json moves on to another route list."""
+    todo, done, other, former = [], [], [], []
     for r in routes:
         if not result_path(out_dir, r).is_file():
             todo.append(r)
@@ -202,12 +204,14 @@ def pending_routes(routes: list[RouteSpec], out_dir: str | Path,
             except (OSError, ValueError, AttributeError) as e:
                 raise EvaluationError(f"{f}: unreadable ({e}); who drove this route is unknown: give another "
                                       "out=DIR (or remove the route's files)") from e
-            if recorded != identity and recorded not in accepted:
-                other.append(f)
+            if recorded != identity:
+                (former if recorded in accepted else other).append(f)
     if other:
         raise EvaluationError(f"{len(other)} finished route(s) in {out_dir} were driven by something else than this "
                               f"evaluation ({', '.join(str(f) for f in other[:3])}{' ...' if len(other) > 3 else ''}); "
                               "resuming would mix results: give another out=DIR (or remove them)")
+    for f in former:
+        write_json_atomic(f, {"identity": identity})
     return todo, done
 
 
