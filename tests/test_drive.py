@@ -501,16 +501,46 @@ def test_agent_drives_by_the_speed_head(trained, headed, monkeypatch):
 def test_confusion_table_reads_each_sample_as_recorded_and_changed(headed, sim_clips, tmp_path):
     """deepsight.drive.confusion: per flag, the heads and the plan on the recorded input, at
     other ego speeds and with a static history; a run trained with model.ego_motion=false
-    gives the same answers at every speed (it never sees the number), one with it does not."""
-    from deepsight.drive.confusion import COLUMNS, confusion_table
+    gives the same answers at every speed (it never sees the number), one with it does not.
+    --approach: the plan's offset at 2 s as recorded, at speed 2 and with the far point moved
+    straight ahead, which a run trained with model.ego_far_route=false never sees."""
+    from deepsight.conventions import LANEFOLLOW
+    from deepsight.drive.confusion import (
+        APPROACH_COLUMNS,
+        COLUMNS,
+        approach_inputs,
+        approach_table,
+        confusion_table,
+    )
 
     runs, _ = headed
     with one_thread():
         train_run(tmp_path, sim_clips, "no_wm_no_cot", "model.speed_head=true", "model.hazard_head=true",
-                  "model.ego_motion=false")
+                  "model.ego_motion=false", "model.ego_far_route=false")
         shown = confusion_table(runs / "no_wm_no_cot", sim_clips, samples=2, progress=False)
         blind = confusion_table(tmp_path / "no_wm_no_cot", sim_clips, samples=2, progress=False)
-    assert json.loads((tmp_path / "no_wm_no_cot" / "results.json").read_text())["config"]["model"]["ego_motion"] is False
+        # min_speed 0 and turn_m -1: every straight-on sample counts as "turn ahead" (the two
+        # sim clips hold no junction), so the control group is empty and said so
+        near = {name: approach_table(r / "no_wm_no_cot", sim_clips, samples=2, min_speed=0.0, turn_m=-1.0,
+                                     progress=False) for name, r in (("shown", runs), ("blind", tmp_path))}
+    config = json.loads((tmp_path / "no_wm_no_cot" / "results.json").read_text())["config"]["model"]
+    assert config["ego_motion"] is False and config["ego_far_route"] is False
+    for table in near.values():
+        assert list(table.columns) == APPROACH_COLUMNS
+        turn = table[table.group == "turn_ahead"].set_index("input")
+        assert list(turn.index) == ["recorded", "speed=2", "far straight"] and (turn.samples == 2).all()
+        assert (turn.lateral_2s_m.dropna() >= 0).all() and turn["early_turn_%"].dropna().between(0, 100).all()
+        control = table[table.group == "straight_ahead"]
+        assert len(control) == 1 and control.samples.iloc[0] == 0
+    turn = near["blind"][near["blind"].group == "turn_ahead"].set_index("input")
+    for col in ("early_turn_%", "lateral_2s_m", "fallbacks"):  # blind to the far point and the speed number
+        assert turn[col]["far straight"] == turn[col]["recorded"] == turn[col]["speed=2"] or turn[col].isna().all()
+    sample = {"speed": 7.0, "acceleration": np.ones(2, np.float32), "far_point": np.array([30.0, 40.0], np.float32),
+              "command_far": 1}
+    changed = approach_inputs(sample, [2.0])
+    assert list(changed) == ["recorded", "speed=2", "far straight"] and changed["recorded"] is sample
+    assert changed["far straight"]["far_point"].tolist() == [50.0, 0.0]
+    assert changed["far straight"]["command_far"] == LANEFOLLOW and changed["speed=2"]["speed"] == 2.0
     for table in (shown, blind):
         assert list(table.columns) == COLUMNS and set(table.flag) == {"agent_ahead", "clear"}
         clear = table[table.flag == "clear"].set_index("input")
