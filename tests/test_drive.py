@@ -464,6 +464,42 @@ def test_agent_drives_by_the_speed_head(trained, headed, monkeypatch):
         with pytest.raises(ValueError, match=f"agent.hazard_brake={bad!r}: must be a probability"):
             DeepSightAgent(run=str(runs / "no_wm_no_cot"), hazard_brake=bad)
 
+    # agent.creep: after the standstill, a plan that keeps the car at rest is driven at the
+    # creep speed for creep_s, unless a hazard flag is raised
+    at_rest = np.zeros((4, 2), np.float32)
+    raised = {"flags": [0.1, 0.2]}
+
+    def resting(self, *args, **kw):
+        preds = original(self, *args, **kw)
+        for p in preds:
+            p.ok, p.reason, p.waypoints, p.hazards = True, None, at_rest.copy(), list(raised["flags"])
+        return preds
+
+    monkeypatch.setattr(DeepSightModel, "predict", resting)
+    crept = runs.parent / "eval_creep"
+    creeper = partial(DeepSightAgent, run=str(runs / "no_wm_no_cot"), speed="plan", creep=0.5, creep_s=1.0)
+    with one_thread():
+        evaluate_agent(creeper, [ROUTE], crept, workers=1, max_steps=20, progress=False)
+    creep_preds = [json.loads(x) for x in predictions_path(crept, ROUTE).read_text().splitlines()]
+    # frame 0: 0.1 s at rest; frame 5: 0.6 s >= 0.5, a creep of 10 steps (frames 5 and 10);
+    # frame 15: the clock restarted when the window ended
+    assert [p["creep"] for p in creep_preds] == [False, True, True, False]
+    for p in creep_preds:
+        want = retime(at_rest, 1.5 if p["creep"] else 0.0, 0.5)
+        assert np.array(p["waypoints"]) == pytest.approx(want, abs=2e-3)
+    agent_json = json.loads(predictions_path(crept, ROUTE).with_name("agent.json").read_text())
+    assert (agent_json["creep"], agent_json["creeps"], agent_json["crept"]) == (0.5, 1, 2)
+    assert (agent_summary([ROUTE], crept)["creeps"], agent_summary([ROUTE], crept)["crept"]) == (1, 2)
+    raised["flags"] = [0.1, 0.7]  # a red light flagged: the car stays
+    with one_thread():
+        evaluate_agent(creeper, [ROUTE], runs.parent / "eval_creep_flagged", workers=1, max_steps=20,
+                       progress=False)
+    flagged = predictions_path(runs.parent / "eval_creep_flagged", ROUTE)
+    assert [json.loads(x)["creep"] for x in flagged.read_text().splitlines()] == [False] * 4
+    for bad in (0, -1.0, True, "soon"):
+        with pytest.raises(ValueError, match=f"agent.creep={bad!r}: must be a positive number of seconds"):
+            DeepSightAgent(run=str(runs / "no_wm_no_cot"), creep=bad)
+
     # agent.speed_quantile: the head's speed is read as that quantile of its distribution
     from deepsight.drive.agent import head_quantile
 

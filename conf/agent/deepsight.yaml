@@ -28,3 +28,7 @@ constrained: true   # grammar-constrained greedy decoding
 # +agent.speed_quantile=Q: read the target-speed head's speed as the Q-quantile of its
 # distribution instead of its expected value (a cautious readout where the head is torn
 # between braking and going on; needs the head); absent (the mean) for the same reason
+# +agent.creep=S: after S seconds at rest (< 0.1 m/s) with a plan that keeps the car there and
+# no hazard flag raised, drive the plan's path at agent.creep_speed (1.5 m/s) for agent.creep_s
+# (1.5 s), TransFuser's unblocking rule; 20 s outlasts all but 2 of the expert's 652 standstills
+# after a pull-away in data/clips_x2 (p99 17.3 s); absent (off) for the same reason

@@ -331,6 +331,8 @@ def agent_summary(routes: list[RouteSpec], out_dir: str | Path) -> dict | None:
             failures[reason] = failures.get(reason, 0) + int(n)
     cot = sum(int(x.get("cot_fired", 0)) for x in reports)
     held = sum(int(x.get("hazard_held", 0)) for x in reports)  # agent.hazard_brake's stops
+    creeps = sum(int(x.get("creeps", 0)) for x in reports)  # agent.creep's unblockings
+    crept = sum(int(x.get("crept", 0)) for x in reports)
     lat = np.asarray(latencies, float)
     return {
         "routes": len(reports),
@@ -341,6 +343,8 @@ def agent_summary(routes: list[RouteSpec], out_dir: str | Path) -> dict | None:
         "cot_fired": cot,
         "cot_trigger_rate": cot / replans if replans else None,
         "hazard_held": held,
+        "creeps": creeps,
+        "crept": crept,
         "latency_s": {"mean": float(lat.mean()) if len(lat) else None,
                       "p95": float(np.percentile(lat, 95)) if len(lat) else None, "n": int(len(lat))},
         "latency_parts_s": _mean_parts(reports),
@@ -370,6 +374,9 @@ def format_agent(a: dict) -> str:
     if a.get("hazard_held"):
         lines.append(f"  held at rest by the hazard brake: {a['hazard_held']} replans "
                      f"({100 * a['hazard_held'] / max(a['replans'], 1):.1f} %)")
+    if a.get("creeps"):
+        lines.append(f"  crept forward after a standstill: {a['creeps']} times, {a['crept']} replans "
+                     f"({100 * a['crept'] / max(a['replans'], 1):.1f} %)")
     for reason, n in sorted(a["decode_failure_reasons"].items(), key=lambda kv: -kv[1]):
         lines.append(f"  decode failure x{n}: {reason}")
     return "\n".join(lines)

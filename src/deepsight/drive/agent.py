@@ -46,6 +46,16 @@ trained with positives weighed 6x would otherwise say 0.86 where it means 0.5. A
 generation keeps its fallback here too. Each replan logs the head's probabilities;
 agent.json counts the held replans.
 
+`creep` (off unless given, `+agent.creep=10`): the unblocking rule of TransFuser's agent
+(Chitta et al., PAMI 2022, which creeps forward after a long standstill): once the car has
+stood `creep` seconds (< 0.1 m/s) while its plan keeps it there and none of the hazard
+head's flags is raised (p below `hazard_brake`, else 0.5; a run without the head: no flag
+to check), the replans of the next `creep_s` seconds drive the plan's path at `creep_speed`,
+then the standstill clock starts again. A learner at rest mostly saw waiting in its data
+(the inertia problem), so a stop whose cause has gone can otherwise last to the route's
+blocked limit. It never overrides the hazard brake (a raised flag is what holds it) and
+never slows a plan. agent.json counts the creeps and the replans crept.
+
 A malformed generation (`Prediction.ok` False) falls back to constant velocity straight
 ahead at the current speed (`deepsight.model.action_tokens`); every fallback is counted
 and reported with its reason. `finish()` returns the route's per-replan log
@@ -73,6 +83,7 @@ from deepsight.sim.routes import RouteSpec
 from deepsight.sim.state import MapGeometry, Observation, Trajectory
 
 FALLBACK = "constant velocity straight ahead at the current speed"
+AT_REST = 0.1  # m/s: the standstill the creep rule times (the evaluator's blocked test uses the same)
 
 
 # agent.cot: the run decides when to think (adaptive), or its CoT span is forced closed
@@ -127,7 +138,8 @@ class DeepSightAgent:
     def __init__(self, run: str, checkpoint: str = "last", replan_hz: float = 2.0, hz: float = 10.0,
                  threads: int | None = 1, constrained: bool = True, cot: str = "adaptive", subcell: int = 0,
                  speed: str = "auto", hazard_brake: float | None = None, path: str = "plan",
-                 speed_quantile: float | None = None):
+                 speed_quantile: float | None = None, creep: float | None = None, creep_speed: float = 1.5,
+                 creep_s: float = 1.5):
         if not run:
             raise ValueError("agent=deepsight needs agent.run=<run folder or .ckpt>, e.g. runs/train/full/seed0")
         if replan_hz <= 0 or abs(hz / replan_hz - round(hz / replan_hz)) > 1e-6:
@@ -167,6 +179,12 @@ class DeepSightAgent:
                 raise ValueError(f"agent.hazard_brake: the run {run} has no hazard head (train it with "
                                  "model.hazard_head=true)")
         self.hazard_brake = None if hazard_brake is None else float(hazard_brake)
+        for key, value in (("creep", creep), ("creep_speed", creep_speed), ("creep_s", creep_s)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int | float) or value <= 0):
+                raise ValueError(f"agent.{key}={value!r}: must be a positive number of "
+                                 f"{'m/s' if key == 'creep_speed' else 'seconds'}")
+        self.creep = None if creep is None else float(creep)
+        self.creep_speed, self.creep_steps = float(creep_speed), max(1, round(float(creep_s) * hz))
         inp = self.loaded.inputs
         self.cameras, self.history_camera = list(inp["cameras"]), str(inp["history_camera"])
         self.jpeg_quality = inp.get("jpeg_quality")
@@ -190,6 +208,7 @@ class DeepSightAgent:
         self.failures: dict[str, int] = {}
         self.cot_fired = 0
         self.hazard_held = 0
+        self.rest_s, self.creep_until, self.creeps, self.crept = 0.0, -1, 0, 0
         self.parts: dict[str, float] = {}
 
     @staticmethod
@@ -235,6 +254,9 @@ class DeepSightAgent:
         if self.hazard_brake is not None and pred.ok and max(pred.hazards) >= self.hazard_brake:
             v = 0.0
             self.hazard_held += 1
+        creeping = self._creeping(t, pred, float(plan_speed(plan, self.dt)) if v is None else v)
+        if creeping:
+            v = self.creep_speed
         if self.route is not None and pred.ok:
             v = float(plan_speed(plan, self.dt)) if v is None else v
             plan = self.route.points(obs, max(v, 0.0) * self.dt * np.arange(1, len(plan) + 1))
@@ -248,13 +270,29 @@ class DeepSightAgent:
                          "ok": bool(pred.ok), "reason": pred.reason, "cot": pred.cot,
                          "head_speed": None if pred.speed is None else round(pred.speed, 3),
                          **({} if self.speed_quantile is None else {"head_quantile_speed": round(head_v, 3)}),
+                         **({} if self.creep is None else {"creep": creeping}),
                          "hazards": None if pred.hazards is None else [round(p, 4) for p in pred.hazards],
                          "cot_truncated": bool(pred.cot_truncated), "world_error": None,
                          "latency_s": round(t2 - t0, 5),
                          "latency_parts_s": {k: round(v, 5) for k, v in parts.items()}})
 
+    def _creeping(self, t: int, pred: Any, v: float) -> bool:
+        """Whether this replan creeps (the module docstring's `creep`); counts it."""
+        if self.creep is None or not pred.ok or v >= self.creep_speed:
+            return False
+        if pred.hazards is not None and max(pred.hazards) >= (self.hazard_brake or 0.5):
+            return False
+        if t >= self.creep_until:
+            if self.rest_s < self.creep:
+                return False
+            self.creep_until, self.creeps = t + self.creep_steps, self.creeps + 1
+        self.crept += 1
+        return True
+
     def act(self, obs: Observation) -> Trajectory:
         t = self.frames.add(obs)
+        # the standstill clock: stopped while the creep window runs, restarted after it
+        self.rest_s = 0.0 if t < self.creep_until or obs.ego.speed >= AT_REST else self.rest_s + 1.0 / self.hz
         if self.held.plan is None or t % self.every == 0:
             self._replan(t, obs)
         return self.held.now(obs)
@@ -268,6 +306,7 @@ class DeepSightAgent:
             "checkpoint": str(self.loaded.checkpoint), "replan_hz": self.replan_hz, "replans": n,
             "decode_failures": dict(self.failures), "fallback": FALLBACK, "cot_fired": self.cot_fired,
             "hazard_brake": self.hazard_brake, "hazard_held": self.hazard_held,
+            "creep": self.creep, "creeps": self.creeps, "crept": self.crept,
             "latency_parts_s": {k: v / max(n, 1) for k, v in self.parts.items()},
             "predictions": self.log,
         }
