@@ -499,6 +499,8 @@ def test_agent_drives_by_the_speed_head(trained, headed, monkeypatch):
     for bad in (0, -1.0, True, "soon"):
         with pytest.raises(ValueError, match=f"agent.creep={bad!r}: must be a positive number of seconds"):
             DeepSightAgent(run=str(runs / "no_wm_no_cot"), creep=bad)
+    with pytest.raises(ValueError, match="agent.creep_speed=None: must be a positive number of m/s"):
+        DeepSightAgent(run=str(runs / "no_wm_no_cot"), creep=20, creep_speed=None)
 
     # agent.speed_quantile: the head's speed is read as that quantile of its distribution
     from deepsight.drive.agent import head_quantile

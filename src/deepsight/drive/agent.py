@@ -180,7 +180,8 @@ class DeepSightAgent:
                                  "model.hazard_head=true)")
         self.hazard_brake = None if hazard_brake is None else float(hazard_brake)
         for key, value in (("creep", creep), ("creep_speed", creep_speed), ("creep_s", creep_s)):
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int | float) or value <= 0):
+            if (value is not None or key != "creep") and (isinstance(value, bool)
+                                                         or not isinstance(value, int | float) or value <= 0):
                 raise ValueError(f"agent.{key}={value!r}: must be a positive number of "
                                  f"{'m/s' if key == 'creep_speed' else 'seconds'}")
         self.creep = None if creep is None else float(creep)
